@@ -1,0 +1,11 @@
+"""ticeboom: a 3-D discrete element model of river ice booms
+(Hopkins & Tuthill 2002) on Taichi."""
+from .builder import ContactParams, Numerics, SceneBuilder, SceneData, stability_limit
+from .engine.kinds import BodyKind, EdgeRule, RotationScheme
+from .errors import ContactOverflowError, InstabilityError, SceneError, TiceboomError
+from .runtime import init
+
+__version__ = "0.1.0"
+__all__ = ["ContactParams", "Numerics", "SceneBuilder", "SceneData", "stability_limit", "BodyKind",
+           "EdgeRule", "RotationScheme", "ContactOverflowError", "InstabilityError", "SceneError",
+           "TiceboomError", "init"]

@@ -1,0 +1,348 @@
+"""Scene building, separate from stepping.
+
+A :class:`SceneBuilder` collects bodies, materials and options as numpy
+arrays; :meth:`SceneBuilder.build` validates them, freezes them into a
+:class:`SceneData` and allocates the Taichi fields of a
+:class:`~ticeboom.engine.solver.Simulation`. SI units throughout.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+import math
+
+import numpy as np
+
+from .engine.kinds import BodyKind, EdgeRule, RotationScheme
+from .errors import SceneError
+from .shapes import capsule_mass_properties, disk_mass_properties
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Contact law of Eqs. 1-3 (Table 3 defaults).
+
+    kn: normal stiffness [N/m]; eta: normal viscosity [kg/s];
+    kt_ratio: k_t / k_n [-]; edge_rule: when mu_edge applies (EdgeRule).
+    """
+    kn: float = 2000.0
+    eta: float = 5.15
+    kt_ratio: float = 0.6
+    edge_rule: EdgeRule = EdgeRule.BOTH
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Numerical options.
+
+    dt: time step [s]; skin: Verlet-list skin [m] (lists are rebuilt when a
+    body's surface may have moved skin/2); face_angle: angle [rad] between
+    two faces below which a contact is blended towards a face contact at the
+    lens centre (0: the paper's pure closest point, lens centre only when
+    exactly parallel);
+    max_neighbours: pair slots per body; max_static_neighbours: static
+    segments per body; rotation: RotationScheme; max_speed: instability
+    guard [m/s]; load_chunk: steps of static-body loads buffered on device.
+    """
+    dt: float = 1e-3
+    skin: float = 4e-3
+    face_angle: float = 0.01
+    max_neighbours: int = 32
+    max_static_neighbours: int = 8
+    rotation: RotationScheme = RotationScheme.WALTON_BRAUN
+    max_speed: float = 50.0
+    load_chunk: int = 1000
+
+
+@dataclass
+class SceneData:
+    """Frozen, validated scene: what never changes plus the initial state."""
+    # dynamic bodies, shape (n,) or (n, k)
+    kind: np.ndarray
+    R1: np.ndarray
+    R2: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray        # (n, 3) principal, body frame [kg m^2]
+    material: np.ndarray
+    x: np.ndarray              # (n, 3) [m]
+    v: np.ndarray              # (n, 3) [m/s]
+    q: np.ndarray              # (n, 4) unit quaternion (w, x, y, z)
+    w: np.ndarray              # (n, 3) angular velocity, body frame [rad/s]
+    # static bodies
+    seg_a: np.ndarray          # (s, 3)
+    seg_b: np.ndarray
+    seg_radius: np.ndarray
+    seg_material: np.ndarray
+    plane_point: np.ndarray    # (p, 3)
+    plane_normal: np.ndarray   # (p, 3) unit, pointing to the side bodies live on
+    plane_material: np.ndarray
+    plane_active: np.ndarray
+    static_names: list[str]    # planes first, then segments
+    # materials and options
+    material_names: list[str]
+    mu_flat: np.ndarray        # (nm, nm)
+    mu_edge: np.ndarray
+    gravity: np.ndarray
+    contact: ContactParams
+    numerics: Numerics
+    domain_lo: np.ndarray
+    domain_hi: np.ndarray
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self.kind)
+
+
+def _as_array(name, value, n, width=None, dtype=float):
+    a = np.asarray(value, dtype=dtype)
+    shape = (n,) if width is None else (n, width)
+    if a.ndim == 0 or (width is not None and a.ndim == 1 and a.shape[0] == width):
+        a = np.broadcast_to(a, shape).copy()
+    if a.shape != shape:
+        raise SceneError(name, f"array of shape {a.shape}", f"expected shape {shape}")
+    if not np.all(np.isfinite(a)):
+        raise SceneError(name, "non-finite entries", "all entries must be finite")
+    return a
+
+
+def _positive(name, a, allow_zero=False):
+    bad = a < 0 if allow_zero else a <= 0
+    if np.any(bad):
+        v = float(np.asarray(a)[bad].flat[0])
+        raise SceneError(name, v, ">= 0 required" if allow_zero else "> 0 required")
+
+
+class SceneBuilder:
+    """Collects a scene, then :meth:`build` makes a :class:`Simulation`.
+
+    Example::
+
+        sb = SceneBuilder(numerics=Numerics(dt=1e-3))
+        sb.add_material("ice", density=920.0)
+        sb.add_material("wall")
+        sb.set_friction("ice", "ice", 0.35, mu_edge=0.9)
+        sb.set_friction("ice", "wall", 0.1)
+        sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
+        sb.add_floes(x, R1=0.0625, R2=0.0075, material="ice")
+        sim = sb.build()
+        sim.advance(1000)
+    """
+
+    def __init__(self, contact: ContactParams | None = None, numerics: Numerics | None = None,
+                 gravity=(0.0, 0.0, -9.81)):
+        self.contact = contact or ContactParams()
+        self.numerics = numerics or Numerics()
+        self.gravity = np.asarray(gravity, dtype=float)
+        self._materials: dict[str, float | None] = {}
+        self._friction: dict[tuple[int, int], tuple[float, float]] = {}
+        self._bodies: list[dict] = []
+        self._segs: list[tuple] = []
+        self._planes: list[tuple] = []
+        self._domain = None
+
+    # -- materials -----------------------------------------------------
+    def add_material(self, name: str, density: float | None = None) -> int:
+        """A named material; density [kg/m^3] is needed for dynamic bodies."""
+        if name in self._materials:
+            raise SceneError("material.name", name, "material names must be unique")
+        if density is not None and not (np.isfinite(density) and density > 0):
+            raise SceneError(f"material[{name}].density", density, "> 0 kg/m^3 required")
+        self._materials[name] = density
+        return len(self._materials) - 1
+
+    def _mat(self, name: str) -> int:
+        if name not in self._materials:
+            raise SceneError("material", name, f"one of {sorted(self._materials)}")
+        return list(self._materials).index(name)
+
+    def set_friction(self, a: str, b: str, mu: float, mu_edge: float | None = None):
+        """Coulomb friction between materials a and b: mu for contacts on a flat
+        face, mu_edge (default mu) for rim-to-rim contacts (SPEC edge rule)."""
+        mu_edge = mu if mu_edge is None else mu_edge
+        for nm, val in (("mu", mu), ("mu_edge", mu_edge)):
+            if not (np.isfinite(val) and val >= 0):
+                raise SceneError(f"friction[{a},{b}].{nm}", val, ">= 0 required")
+        i, j = self._mat(a), self._mat(b)
+        self._friction[(i, j)] = self._friction[(j, i)] = (float(mu), float(mu_edge))
+
+    # -- bodies --------------------------------------------------------
+    def add_floes(self, x, R1, R2, material: str = "ice", q=None, v=None, w=None) -> np.ndarray:
+        """Add n floes (dilated disks; R1 = 0 gives spheres) in bulk.
+
+        x: (n, 3) centres [m]; R1, R2: core radius and half-thickness [m]
+        (scalars or (n,)); q: (n, 4) orientations (default flat, normal +z);
+        v: (n, 3) [m/s]; w: (n, 3) body-frame angular velocity [rad/s].
+        Returns the body indices.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise SceneError("floes.x", f"array of shape {x.shape}", "expected shape (n, 3)")
+        n = len(x)
+        x = _as_array("floes.x", x, n, 3)
+        R1 = _as_array("floes.R1", R1, n)
+        R2 = _as_array("floes.R2", R2, n)
+        _positive("floes.R1", R1, allow_zero=True)
+        _positive("floes.R2", R2)
+        m = self._mat(material)
+        rho = self._materials[list(self._materials)[m]]
+        if rho is None:
+            raise SceneError(f"material[{material}].density", None, "dynamic bodies need a density")
+        props = [disk_mass_properties(a, b, rho) for a, b in zip(R1, R2)]
+        self._add(BodyKind.DISK, x, R1, R2, m, props, q, v, w, "floes")
+        return np.arange(len(self._all_kinds()) - n, len(self._all_kinds()))
+
+    def add_segment(self, center, axis, half_length: float, radius: float, material: str,
+                    v=(0, 0, 0), w=(0, 0, 0), mass: float | None = None) -> int:
+        """A dynamic dilated segment (capsule), e.g. a boom log. axis: direction
+        of the core; half_length: half the core length [m]; radius [m];
+        mass [kg] overrides density x volume (inertia scaled with it)."""
+        if not half_length >= 0:
+            raise SceneError("segment.half_length", half_length, ">= 0 m required")
+        if not radius > 0:
+            raise SceneError("segment.radius", radius, "> 0 m required")
+        axis = np.asarray(axis, dtype=float)
+        if not np.linalg.norm(axis) > 0:
+            raise SceneError("segment.axis", axis.tolist(), "a non-zero vector")
+        m = self._mat(material)
+        rho = self._materials[list(self._materials)[m]]
+        if rho is None:
+            raise SceneError(f"material[{material}].density", None, "dynamic bodies need a density")
+        p = capsule_mass_properties(half_length, radius, rho)
+        if mass is not None:
+            if not mass > 0:
+                raise SceneError("segment.mass", mass, "> 0 kg required")
+            s = mass / p.mass
+            p = replace(p, mass=mass, inertia_axis=p.inertia_axis * s,
+                        inertia_transverse=p.inertia_transverse * s)
+        q = quaternion_from_z(axis / np.linalg.norm(axis))
+        self._add(BodyKind.SEGMENT, np.atleast_2d(center).astype(float), [half_length], [radius], m,
+                  [p], q[None], np.atleast_2d(v), np.atleast_2d(w), "segment")
+        return len(self._all_kinds()) - 1
+
+    def _add(self, kind, x, R1, R2, m, props, q, v, w, what):
+        n = len(x)
+        q = np.tile([1.0, 0, 0, 0], (n, 1)) if q is None else _as_array(f"{what}.q", q, n, 4)
+        qn = np.linalg.norm(q, axis=1)
+        if np.any(qn == 0):
+            raise SceneError(f"{what}.q", "zero quaternion", "non-zero quaternions")
+        self._bodies.append(dict(
+            kind=np.full(n, int(kind)), R1=np.asarray(R1, float), R2=np.asarray(R2, float),
+            mass=np.array([p.mass for p in props]),
+            inertia=np.array([[p.inertia_transverse, p.inertia_transverse, p.inertia_axis] for p in props]),
+            material=np.full(n, m), x=x,
+            v=np.zeros((n, 3)) if v is None else _as_array(f"{what}.v", v, n, 3),
+            q=q / qn[:, None],
+            w=np.zeros((n, 3)) if w is None else _as_array(f"{what}.w", w, n, 3)))
+
+    def _all_kinds(self):
+        return np.concatenate([b["kind"] for b in self._bodies]) if self._bodies else np.zeros(0)
+
+    # -- static bodies ---------------------------------------------------
+    def add_static_segment(self, a, b, radius: float, material: str, name: str | None = None) -> str:
+        """A fixed dilated segment from a to b (e.g. a wall roughness cylinder)."""
+        if not radius > 0:
+            raise SceneError("static_segment.radius", radius, "> 0 m required")
+        name = name or f"segment{len(self._segs)}"
+        self._segs.append((np.asarray(a, float), np.asarray(b, float), float(radius), self._mat(material), name))
+        return name
+
+    def add_plane(self, point, normal, material: str, name: str | None = None, active: bool = True) -> str:
+        """A fixed plane through point with unit normal pointing to where bodies
+        live (walls, bed, barrier). Planes can be switched off during a run."""
+        nrm = np.asarray(normal, float)
+        if not np.linalg.norm(nrm) > 0:
+            raise SceneError("plane.normal", nrm.tolist(), "a non-zero vector")
+        name = name or f"plane{len(self._planes)}"
+        self._planes.append((np.asarray(point, float), nrm / np.linalg.norm(nrm), self._mat(material), bool(active), name))
+        return name
+
+    def set_domain(self, lo, hi):
+        """Box covered by the broad-phase grid [m]. Bodies outside still work
+        (clamped to edge cells) but cost more. Default: the bodies' box + 10 %."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if not np.all(hi > lo):
+            raise SceneError("domain", (lo.tolist(), hi.tolist()), "hi > lo in every axis")
+        self._domain = (lo, hi)
+
+    # -- freeze ------------------------------------------------------------
+    def freeze(self) -> SceneData:
+        """Validate and return the frozen scene."""
+        if not self._bodies:
+            raise SceneError("bodies", 0, "at least one dynamic body")
+        B = {k: np.concatenate([b[k] for b in self._bodies]) for k in self._bodies[0]}
+        num, con = self.numerics, self.contact
+        if not num.face_angle >= 0:
+            raise SceneError("numerics.face_angle", num.face_angle, ">= 0 rad required")
+        for nm in ("dt", "skin", "max_speed"):
+            if not getattr(num, nm) > 0:
+                raise SceneError(f"numerics.{nm}", getattr(num, nm), "> 0 required")
+        for nm in ("kn", "kt_ratio"):
+            if not getattr(con, nm) > 0:
+                raise SceneError(f"contact.{nm}", getattr(con, nm), "> 0 required")
+        if not con.eta >= 0:
+            raise SceneError("contact.eta", con.eta, ">= 0 kg/s required")
+        dt_lim = stability_limit(B["mass"], B["R1"], B["inertia"], con.kn)
+        if num.dt > dt_lim:
+            raise SceneError("numerics.dt", num.dt,
+                             f"at most the stability limit {dt_lim:.3g} s for these bodies and k_n")
+        nm_ = len(self._materials)
+        mu_f = np.zeros((nm_, nm_))
+        mu_e = np.zeros((nm_, nm_))
+        dyn = set(B["material"].tolist())
+        stat = {s[3] for s in self._segs} | {p[2] for p in self._planes}
+        names = list(self._materials)
+        need = {(a, b) for a in dyn for b in dyn} | {(a, b) for a in dyn for b in stat}
+        for (a, b) in sorted(need):
+            if (a, b) not in self._friction:
+                raise SceneError(f"friction[{names[a]},{names[b]}]", None,
+                                 "set with SceneBuilder.set_friction (these materials can touch)")
+        for (a, b), (f, e) in self._friction.items():
+            mu_f[a, b], mu_e[a, b] = f, e
+        if self._domain is None:
+            rho = B["R1"] + B["R2"]
+            lo = (B["x"] - rho[:, None]).min(0)
+            hi = (B["x"] + rho[:, None]).max(0)
+            pad = 0.1 * (hi - lo) + 2 * rho.max()
+            dlo, dhi = lo - pad, hi + pad
+        else:
+            dlo, dhi = self._domain
+        S, P = self._segs, self._planes
+        z3 = np.zeros((0, 3))
+        return SceneData(
+            kind=B["kind"].astype(np.int32), R1=B["R1"], R2=B["R2"], mass=B["mass"], inertia=B["inertia"],
+            material=B["material"].astype(np.int32), x=B["x"], v=B["v"], q=B["q"], w=B["w"],
+            seg_a=np.array([s[0] for s in S]) if S else z3, seg_b=np.array([s[1] for s in S]) if S else z3,
+            seg_radius=np.array([s[2] for s in S]), seg_material=np.array([s[3] for s in S], np.int32),
+            plane_point=np.array([p[0] for p in P]) if P else z3,
+            plane_normal=np.array([p[1] for p in P]) if P else z3,
+            plane_material=np.array([p[2] for p in P], np.int32),
+            plane_active=np.array([p[3] for p in P], np.int32),
+            static_names=[p[4] for p in P] + [s[4] for s in S],
+            material_names=names, mu_flat=mu_f, mu_edge=mu_e, gravity=self.gravity,
+            contact=con, numerics=num, domain_lo=np.asarray(dlo, float), domain_hi=np.asarray(dhi, float))
+
+    def build(self):
+        """Validate, allocate the device fields and return a Simulation."""
+        from .engine.solver import Simulation
+        return Simulation(self.freeze())
+
+
+def stability_limit(mass, R1, inertia, kn) -> float:
+    """Smallest 2 sqrt(m_eff / k_n) over the bodies [s]: m_eff = m for a
+    centre-line contact and 1/(1/m + R1^2/I_transverse) for a force at the rim
+    of a flat floe (SPEC "Motion")."""
+    m = np.asarray(mass)
+    it = np.asarray(inertia)[:, 0]
+    m_rim = 1.0 / (1.0 / m + np.asarray(R1) ** 2 / it)
+    return float(2.0 * np.sqrt(np.minimum(m, m_rim).min() / kn))
+
+
+def quaternion_from_z(axis) -> np.ndarray:
+    """Unit quaternion turning body +z onto the unit vector axis."""
+    z = np.array([0.0, 0.0, 1.0])
+    a = np.asarray(axis, float)
+    c = float(np.dot(z, a))
+    if c < -1 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    v = np.cross(z, a)
+    q = np.array([1.0 + c, *v])
+    return q / np.linalg.norm(q)

@@ -1,0 +1,209 @@
+"""Stage 1 of a step: contact forces on each body from its own pairs and the
+static bodies (narrow phase from geometry, law from contact_law).
+
+Body i evaluates the pairs (i, j > i) of its half list and stores, per slot,
+the force on i, both lever arms, the overlap and the tangential history.
+Its contacts with static segments and planes are summed into
+body_f_static / body_t_static, and their reaction is added to the static
+body's load with integer (fixed-point) atomics, so loads are exact sums
+independent of thread order. Dissipated energies are accumulated per body.
+"""
+import taichi as ti
+
+from . import contact_law as law
+from . import geometry as geo
+from . import quaternion as quat
+
+vec3 = ti.math.vec3
+EZ = vec3(0.0, 0.0, 1.0)
+LOAD_SCALE = 2.0 ** 40   # fixed point for static loads: 1 unit = 2^-40 N (or N m)
+
+
+@ti.func
+def predicted_motion(s: ti.template(), i):
+    """Velocity and world angular velocity at the force time n, predicted
+    from the half-step values and last step's accelerations."""
+    dt = s.dt[None]
+    v = s.body_v[i] + 0.5 * dt * s.body_a[i]
+    w = quat.rotate(s.body_q[i], s.body_w[i] + 0.5 * dt * s.body_alpha[i])
+    return v, w
+
+
+@ti.func
+def record_load(s: ti.template(), rec, g, f, moment):
+    """Add (f, moment) to static body g's load for the current step."""
+    for c in ti.static(range(3)):
+        ti.atomic_add(s.load_hist[rec, g, c], ti.cast(f[c] * LOAD_SCALE, ti.i64))
+        ti.atomic_add(s.load_hist[rec, g, 3 + c], ti.cast(moment[c] * LOAD_SCALE, ti.i64))
+
+
+@ti.func
+def face_blend(gap, pa, face, pc, sn, gap_c, tau):
+    """Near-parallel face contact (SPEC "face-to-face contacts"), as a C1 blend.
+
+    With u = sn / tau < 1 (sn: sine of the angle between the faces), the gap
+    goes from the value at the lens centre (u = 0: a floe lying flat feels no
+    torque) to the true closest distance (u >= 1, the paper's closest point):
+        gap_eff = gap + (gap_c - gap) (1 - u)^2,
+    and the force acts on the line from the lens centre pc towards the closest
+    point pa with lever fraction dgap_eff/dgap-slope w = 4u - 3u^2. The
+    potential stays continuous, so a flat floe does not chatter on the kink of
+    the closest-point distance. Returns (gap_eff, base point on A's core)."""
+    g = gap
+    base = pa
+    if face == 1 and sn < tau:
+        u = sn / tau
+        g = gap + (gap_c - gap) * (1.0 - u) ** 2
+        base = pc + (4.0 * u - 3.0 * u * u) * (pa - pc)
+    return g, base
+
+
+@ti.func
+def contact_frame(pa, pb, ra2, rb2, fallback, face, pc, sn, gap_c, tau):
+    """Normal (from b to a), overlap and contact point (middle of the
+    overlap) from the closest core points and the dilation radii."""
+    d = pa - pb
+    dist = d.norm()
+    n = fallback
+    if dist > 1e-12 * (ra2 + rb2):
+        n = d / dist
+    gap, base = face_blend(dist, pa, face, pc, sn, gap_c, tau)
+    delta = ra2 + rb2 - gap
+    cp = base - (ra2 - 0.5 * delta) * n
+    return n, delta, cp
+
+
+@ti.func
+def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f, mu_e, ea, eb):
+    """Apply Eqs. 1-3 at a contact. Returns (in_contact, force on a, overlap,
+    new history, damping power, slip energy)."""
+    f = vec3(0.0)
+    ft = vec3(0.0)
+    p_damp = 0.0
+    slip = 0.0
+    touching = 0
+    if delta > 0.0:
+        touching = 1
+        vrel = (va + wa.cross(cp - xa)) - (vb + wb.cross(cp - xb))
+        vn = vrel.dot(n)
+        fn, p_damp = law.normal_force(s.kn[None], s.eta[None], delta, vn)          # Eq. 1
+        mu = law.friction_coefficient(mu_f, mu_e, ea, eb, s.edge_either)
+        ft, slip = law.tangential_force(ft_old, n, vrel - vn * n, s.kt[None],      # Eqs. 2-3
+                                        s.dt[None], mu, fn)
+        f = fn * n + ft
+    else:
+        delta = 0.0
+    return touching, f, delta, ft, p_damp, slip
+
+
+@ti.func
+def body_contacts(s: ti.template(), i, rec):
+    """All contact forces of body i for this step (stage 1)."""
+    dt = s.dt[None]
+    kt = s.kt[None]
+    tol = s.par_tol[None]
+    tau = s.face_angle[None]
+    xi = s.body_x[i]
+    ni = quat.rotate(s.body_q[i], EZ)
+    vi, wi = predicted_motion(s, i)
+    ki = s.body_kind[i]
+    R1i = s.body_R1[i]
+    R2i = s.body_R2[i]
+    mi = s.body_material[i]
+    e_damp = 0.0
+    e_slip = 0.0
+    for k in range(s.pair_count[i]):
+        j = s.pair_j[i, k]
+        xj = s.body_x[j]
+        nj = quat.rotate(s.body_q[j], EZ)
+        vj, wj = predicted_motion(s, j)
+        mj = s.body_material[j]
+        pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(ki, xi, ni, R1i, s.body_kind[j], xj, nj,
+                                                 s.body_R1[j], tol, s.has_segment_bodies)
+        ft_old = s.pair_ft[i, k]
+        n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(), face, pc, sn, gap_c, tau)
+        touching, f, delta, ft, p_damp, slip = resolve(
+            s, n, delta, cp, xi, vi, wi, xj, vj, wj,
+            ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
+        if touching == 0:
+            slip = ft_old.norm_sqr() / (2.0 * kt)        # stored spring energy released
+        s.pair_force[i, k] = f
+        s.pair_arm_a[i, k] = cp - xi
+        s.pair_arm_b[i, k] = cp - xj
+        s.pair_delta[i, k] = delta
+        s.pair_ft[i, k] = ft
+        e_damp += p_damp * dt
+        e_slip += slip
+    fs = vec3(0.0)
+    ts = vec3(0.0)
+    zero = vec3(0.0)
+    if ti.static(s.n_segs > 0):
+        for k in range(s.spair_count[i]):
+            g = s.spair_id[i, k]
+            a0 = s.seg_a[g]
+            a1 = s.seg_b[g]
+            pa, pb, face, pc, sn, gap_c = geo.body_static_segment(ki, xi, ni, R1i, a0, a1, tol)
+            ea = 1
+            if face == 1:
+                ea = 0
+            elif ki == 0:
+                ea = geo.on_rim(pa, xi, R1i)
+            ms = s.seg_material[g]
+            ft_old = s.spair_ft[i, k]
+            n, delta, cp = contact_frame(pa, pb, R2i, s.seg_radius[g], EZ, face, pc, sn, gap_c, tau)
+            touching, f, delta, ft, p_damp, slip = resolve(
+                s, n, delta, cp, xi, vi, wi, pb, zero, zero,
+                ft_old, s.mu_flat[mi, ms], s.mu_edge[mi, ms], ea, 1)
+            if touching == 0:
+                slip = ft_old.norm_sqr() / (2.0 * kt)
+            s.spair_ft[i, k] = ft
+            s.spair_delta[i, k] = delta
+            if touching == 1:
+                fs += f
+                ts += (cp - xi).cross(f)
+                record_load(s, rec, s.n_planes + g, -f, (cp - 0.5 * (a0 + a1)).cross(-f))
+            e_damp += p_damp * dt
+            e_slip += slip
+    if ti.static(s.n_planes > 0):
+        for p in range(s.n_planes):
+            ft_old = s.plane_ft[i, p]
+            touching = 0
+            f = vec3(0.0)
+            cp = xi
+            delta = 0.0
+            ft = vec3(0.0)
+            p_damp = 0.0
+            slip = 0.0
+            if s.plane_active[p] == 1:
+                m = s.plane_normal[p]
+                p0 = s.plane_point[p]
+                pa, pb, face, pc, sn, gap_c = geo.body_plane(ki, xi, ni, R1i, p0, m, tol)
+                # signed distance along the plane normal: a core that crossed
+                # the plane still gets pushed back out
+                gap, base = face_blend((pa - p0).dot(m), pa, face, pc, sn, gap_c, tau)
+                if gap < R2i:
+                    ea = 1
+                    if face == 1:
+                        ea = 0
+                    elif ki == 0:
+                        ea = geo.on_rim(pa, xi, R1i)
+                    mp = s.plane_material[p]
+                    delta = R2i - gap
+                    cp = base - (R2i - 0.5 * delta) * m
+                    touching, f, delta, ft, p_damp, slip = resolve(
+                        s, m, delta, cp, xi, vi, wi, cp, zero, zero,
+                        ft_old, s.mu_flat[mi, mp], s.mu_edge[mi, mp], ea, 0)
+            if touching == 0:
+                slip = ft_old.norm_sqr() / (2.0 * kt)
+            else:
+                fs += f
+                ts += (cp - xi).cross(f)
+                record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
+            s.plane_ft[i, p] = ft
+            s.plane_delta[i, p] = delta
+            e_damp += p_damp * dt
+            e_slip += slip
+    s.body_f_static[i] = fs
+    s.body_t_static[i] = ts
+    s.body_e_damp[i] += e_damp
+    s.body_e_slip[i] += e_slip

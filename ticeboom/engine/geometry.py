@@ -1,0 +1,403 @@
+"""Narrow phase: closest points between the core surfaces of dilated primitives.
+
+Every body is a core (flat disk, segment, plane) swept by a sphere, so two
+bodies touch when the distance between their cores is below the sum of their
+dilation radii (paper, "Mechanics of Simulation"; SPEC "Contact detection").
+Each function returns the closest point on each core; the caller forms
+normal, overlap and contact point.
+
+Method (instead of the paper's iterative elastic band, to the same fixed
+point but to 1e-12 rad):
+- point to disk: closed form (project to the plane, clamp to the rim);
+- disk to disk: if the closest points have positive distance and the disks
+  are not parallel, one of them lies on a rim (two interior points would need
+  a segment normal to both faces). So the distance is the smaller of
+  min_theta dist(rim_A(theta), disk B) and the same with A and B swapped.
+  Each 1-D minimum is located by sampling the rim and refined by safeguarded
+  false position (Illinois) on the exact derivative
+  d/dtheta |p - P_B(p)|^2 = 2 (p - P_B(p)) . dp/dtheta.
+- parallel (or nearly, angle < par_tol) disks whose faces overlap: a whole
+  region is closest; the contact point is put at the middle of the lens where
+  the projected faces overlap (no spurious torque, no dependence on a guess).
+- disk to segment: the distance to a convex set is convex along a line, so
+  the minimum over the segment parameter is found by bracketing the monotone
+  derivative; a segment lying parallel over a face uses the middle of the
+  covered interval.
+- segment to segment and to plane: closed forms (parallel: middle of overlap).
+"""
+import math
+
+import taichi as ti
+
+from .kinds import BodyKind
+
+vec3 = ti.math.vec3
+RIM_SAMPLES = 12
+ROOT_ITERS = 60
+EDGE_FRAC = 1.0 - 1e-9
+
+
+@ti.func
+def perpendicular_basis(n):
+    """Two unit vectors u, v with (u, v, n) right-handed and orthonormal."""
+    a = vec3(1.0, 0.0, 0.0)
+    if ti.abs(n[0]) > 0.6:
+        a = vec3(0.0, 1.0, 0.0)
+    u = (a - a.dot(n) * n).normalized()
+    v = n.cross(u)
+    return u, v
+
+
+@ti.func
+def point_disk(p, c, n, R):
+    """Closest point of the flat disk (centre c, unit normal n, radius R >= 0)
+    to p, and 1 if it lies on the rim."""
+    d = p - c
+    t = d - d.dot(n) * n
+    tl = t.norm()
+    q = c + t
+    if tl > R:
+        q = c + t * (R / tl)
+    edge = 0
+    if tl >= R * EDGE_FRAC:
+        edge = 1
+    return q, edge
+
+
+@ti.func
+def on_rim(p, c, R) -> ti.i32:
+    edge = 0
+    if (p - c).norm() >= R * EDGE_FRAC:
+        edge = 1
+    return edge
+
+
+@ti.func
+def _rim_slope(c, u, v, R, th, cb, nb, Rb):
+    """Derivative in theta of |p(theta) - P_B(p(theta))|^2, p on the rim."""
+    ct = ti.cos(th)
+    st = ti.sin(th)
+    p = c + R * (ct * u + st * v)
+    q, e = point_disk(p, cb, nb, Rb)
+    dp = R * (-st * u + ct * v)
+    return 2.0 * (p - q).dot(dp)
+
+
+@ti.func
+def rim_vs_disk(c, n, R, cb, nb, Rb):
+    """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb).
+    Returns (point on the rim, closest point on the other disk, squared distance)."""
+    u, v = perpendicular_basis(n)
+    h = 2.0 * math.pi / RIM_SAMPLES
+    best_th = 0.0
+    best_g = 1e300
+    for k in range(RIM_SAMPLES):
+        th = h * k
+        p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
+        q, e = point_disk(p, cb, nb, Rb)
+        g = (p - q).norm_sqr()
+        if g < best_g:
+            best_g = g
+            best_th = th
+    # bracket the minimum next to the best sample, then Illinois false position
+    d0 = _rim_slope(c, u, v, R, best_th, cb, nb, Rb)
+    lo = best_th
+    hi = best_th
+    dlo = d0
+    dhi = d0
+    if d0 < 0.0:
+        hi = best_th + h
+        dhi = _rim_slope(c, u, v, R, hi, cb, nb, Rb)
+    elif d0 > 0.0:
+        lo = best_th - h
+        dlo = _rim_slope(c, u, v, R, lo, cb, nb, Rb)
+    th = best_th
+    if dlo < 0.0 and dhi > 0.0:
+        side = 0
+        for it in range(ROOT_ITERS):
+            th = (lo * dhi - hi * dlo) / (dhi - dlo)
+            if hi - lo < 1e-13:
+                break
+            d = _rim_slope(c, u, v, R, th, cb, nb, Rb)
+            if d > 0.0:
+                hi = th
+                dhi = d
+                if side == 1:
+                    dlo *= 0.5
+                side = 1
+            elif d < 0.0:
+                lo = th
+                dlo = d
+                if side == -1:
+                    dhi *= 0.5
+                side = -1
+            else:
+                break
+    p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
+    q, e = point_disk(p, cb, nb, Rb)
+    return p, q, (p - q).norm_sqr()
+
+
+@ti.func
+def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
+    """Closest points (pa on core A, pb on core B) of two flat disks, a face
+    flag and the point pc on A's plane where a face contact acts.
+
+    The distance always comes from the true closest points; only where the
+    faces are parallel within par_tol and their projections overlap is the
+    force moved to the middle of the lens of overlap (pc)."""
+    pa = ca
+    pb = cb
+    if Ra == 0.0 and Rb == 0.0:
+        pa = ca
+        pb = cb
+    else:
+        a1, b1, ga = rim_vs_disk(ca, na, Ra, cb, nb, Rb)
+        b2, a2, gb = rim_vs_disk(cb, nb, Rb, ca, na, Ra)
+        if ga <= gb:
+            pa = a1
+            pb = b1
+        else:
+            pa = a2
+            pb = b2
+    face = 0
+    pc = pa
+    sn = na.cross(nb).norm()
+    gap_c = 0.0
+    if sn < par_tol:
+        off = cb - ca
+        proj = off - off.dot(na) * na
+        D = proj.norm()
+        if D < Ra + Rb:
+            face = 1
+            m = ca
+            if D <= ti.abs(Ra - Rb):
+                if Rb < Ra:
+                    m = ca + proj
+            else:
+                m = ca + (0.5 * (D - Rb + Ra) / D) * proj
+            pc = m
+            gap_c = ti.abs((m - cb).dot(nb))
+    return pa, pb, face, pc, sn, gap_c
+
+
+@ti.func
+def _seg_slope(s0, d, t, c, n, R):
+    p = s0 + t * d
+    q, e = point_disk(p, c, n, R)
+    return (p - q).dot(d)
+
+
+@ti.func
+def disk_segment(c, n, R, s0, s1, par_tol):
+    """Closest points (on the disk, on the segment s0-s1), face flag and the
+    application point on the disk for a segment lying parallel over the face
+    (middle of the part of the segment over the face)."""
+    d = s1 - s0
+    L = d.norm()
+    t = 0.0
+    if L > 0.0:
+        g0 = _seg_slope(s0, d, 0.0, c, n, R)
+        if g0 < 0.0:
+            g1 = _seg_slope(s0, d, 1.0, c, n, R)
+            if g1 <= 0.0:
+                t = 1.0
+            else:
+                lo = 0.0
+                hi = 1.0
+                glo = g0
+                ghi = g1
+                side = 0
+                for it in range(ROOT_ITERS):
+                    t = (lo * ghi - hi * glo) / (ghi - glo)
+                    if hi - lo < 1e-14:
+                        break
+                    g = _seg_slope(s0, d, t, c, n, R)
+                    if g > 0.0:
+                        hi = t
+                        ghi = g
+                        if side == 1:
+                            glo *= 0.5
+                        side = 1
+                    elif g < 0.0:
+                        lo = t
+                        glo = g
+                        if side == -1:
+                            ghi *= 0.5
+                        side = -1
+                    else:
+                        break
+    ps = s0 + t * d
+    pd, e = point_disk(ps, c, n, R)
+    face = 0
+    pc = pd
+    if L > 0.0 and ti.abs(d.dot(n)) < 1e-9 * L:
+        u = d / L
+        w0 = s0 - c
+        w0 = w0 - w0.dot(n) * n
+        b = w0.dot(u)
+        disc = b * b - (w0.norm_sqr() - R * R)
+        if disc > 0.0:
+            r = ti.sqrt(disc)
+            t0 = ti.max((-b - r) / L, 0.0)
+            t1 = ti.min((-b + r) / L, 1.0)
+            if t0 <= t1:
+                face = 1
+                pm = s0 + 0.5 * (t0 + t1) * d
+                pc = pm - (pm - c).dot(n) * n
+    return pd, ps, face, pc, 0.0, (pd - ps).norm()
+
+
+@ti.func
+def segment_segment(p0, p1, q0, q1):
+    """Closest points of segments p0-p1 and q0-q1 (Ericson 2005, 5.1.9);
+    parallel segments use the middle of their overlap."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = d1.dot(d1)
+    e = d2.dot(d2)
+    f = d2.dot(r)
+    s = 0.0
+    t = 0.0
+    eps = 1e-300
+    if a <= eps and e <= eps:
+        s = 0.0
+        t = 0.0
+    elif a <= eps:
+        t = ti.math.clamp(f / e, 0.0, 1.0)
+    else:
+        c = d1.dot(r)
+        if e <= eps:
+            s = ti.math.clamp(-c / a, 0.0, 1.0)
+        else:
+            b = d1.dot(d2)
+            den = a * e - b * b
+            if den > 1e-12 * a * e:
+                s = ti.math.clamp((b * f - c * e) / den, 0.0, 1.0)
+                t = (b * s + f) / e
+                if t < 0.0:
+                    t = 0.0
+                    s = ti.math.clamp(-c / a, 0.0, 1.0)
+                elif t > 1.0:
+                    t = 1.0
+                    s = ti.math.clamp((b - c) / a, 0.0, 1.0)
+            else:
+                # parallel: overlap of the projections of q0, q1 on p's line
+                sa = ti.math.clamp(-c / a, 0.0, 1.0)
+                sb = ti.math.clamp((b - c) / a, 0.0, 1.0)
+                s = 0.5 * (ti.min(sa, sb) + ti.max(sa, sb))
+                t = ti.math.clamp((b * s + f) / e, 0.0, 1.0)
+    return p0 + s * d1, q0 + t * d2
+
+
+@ti.func
+def disk_plane(c, n, R, p0, m, par_tol):
+    """Closest point of the disk core to the plane (point p0, unit normal m),
+    its foot on the plane, a face flag (disk within par_tol of lying flat)
+    and the application point (the centre) for a face contact."""
+    t = m - m.dot(n) * n
+    tl = t.norm()
+    p = c
+    if tl > 0.0:
+        p = c - R * (t / tl)
+    face = 0
+    if tl < par_tol:
+        face = 1
+    return p, p - (p - p0).dot(m) * m, face, c, tl, (c - p0).dot(m)
+
+
+@ti.func
+def segment_plane(s0, s1, p0, m, par_tol):
+    d0 = (s0 - p0).dot(m)
+    d1 = (s1 - p0).dot(m)
+    p = s0
+    if d1 < d0:
+        p = s1
+    face = 0
+    if ti.abs(d0 - d1) <= 1e-9 * (s1 - s0).norm():
+        face = 1
+    return p, p - (p - p0).dot(m) * m, face, 0.5 * (s0 + s1), 0.0, ti.min(d0, d1)
+
+
+@ti.func
+def segment_ends(c, axis, half_length):
+    return c - half_length * axis, c + half_length * axis
+
+
+@ti.func
+def body_body(ka, ca, na, Ra, kb, cb, nb, Rb, par_tol, with_segments: ti.template()):
+    """Closest points between two dynamic cores of kinds ka, kb.
+    Returns (pa, pb, edge_a, edge_b, face, pc, sn, gap_c): for a face contact
+    pc is the lens centre on A's core, sn the sine of the angle between the
+    faces and gap_c the gap measured at pc."""
+    pa = ca
+    pb = cb
+    face = 0
+    pc = ca
+    sn = 0.0
+    gap_c = 0.0
+    if ti.static(not with_segments):
+        pa, pb, face, pc, sn, gap_c = disk_disk(ca, na, Ra, cb, nb, Rb, par_tol)
+    else:
+        if ka == BodyKind.DISK and kb == BodyKind.DISK:
+            pa, pb, face, pc, sn, gap_c = disk_disk(ca, na, Ra, cb, nb, Rb, par_tol)
+        elif ka == BodyKind.DISK:
+            s0, s1 = segment_ends(cb, nb, Rb)
+            pa, pb, face, pc, sn, gap_c = disk_segment(ca, na, Ra, s0, s1, par_tol)
+        elif kb == BodyKind.DISK:
+            s0, s1 = segment_ends(ca, na, Ra)
+            pb, pa, face, pc, sn, gap_c = disk_segment(cb, nb, Rb, s0, s1, par_tol)
+            pc = pa
+            face = 0
+        else:
+            a0, a1 = segment_ends(ca, na, Ra)
+            b0, b1 = segment_ends(cb, nb, Rb)
+            pa, pb = segment_segment(a0, a1, b0, b1)
+            pc = pa
+    ea = 1
+    eb = 1
+    if face == 1:
+        ea = 0
+        eb = 0
+    else:
+        if ka == BodyKind.DISK:
+            ea = on_rim(pa, ca, Ra)
+        if kb == BodyKind.DISK:
+            eb = on_rim(pb, cb, Rb)
+    return pa, pb, ea, eb, face, pc, sn, gap_c
+
+
+@ti.func
+def body_static_segment(ka, ca, na, Ra, s0, s1, par_tol):
+    """Closest points between a dynamic core and a static segment, face flag
+    and application point."""
+    pa = ca
+    pb = s0
+    face = 0
+    pc = ca
+    sn = 0.0
+    gap_c = 0.0
+    if ka == BodyKind.DISK:
+        pa, pb, face, pc, sn, gap_c = disk_segment(ca, na, Ra, s0, s1, par_tol)
+    else:
+        a0, a1 = segment_ends(ca, na, Ra)
+        pa, pb = segment_segment(a0, a1, s0, s1)
+        pc = pa
+    return pa, pb, face, pc, sn, gap_c
+
+
+@ti.func
+def body_plane(ka, ca, na, Ra, p0, m, par_tol):
+    pa = ca
+    pb = ca
+    face = 0
+    pc = ca
+    sn = 0.0
+    gap_c = 0.0
+    if ka == BodyKind.DISK:
+        pa, pb, face, pc, sn, gap_c = disk_plane(ca, na, Ra, p0, m, par_tol)
+    else:
+        a0, a1 = segment_ends(ca, na, Ra)
+        pa, pb, face, pc, sn, gap_c = segment_plane(a0, a1, p0, m, par_tol)
+    return pa, pb, face, pc, sn, gap_c

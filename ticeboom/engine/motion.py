@@ -1,0 +1,91 @@
+"""Integration of one body over one step.
+
+Translation: central differences (leapfrog): v^{n+1/2} = v^{n-1/2} + dt F^n/m,
+x^{n+1} = x^n + dt v^{n+1/2}. The first step uses a half kick so that the
+initial velocities are at t = 0.
+
+Rotation: Euler's equations in the principal body frame,
+I dw/dt = T - w x (I w), by the predictor-corrector of Walton & Braun (1993),
+and the unit quaternion advanced by central differences (Evans & Murad 1977):
+q^{n+1} = q^n + dt qdot(q^{n+1/2}, w^{n+1/2}), renormalised. The EXPONENTIAL
+scheme replaces the quaternion step by the exact map q^n (x) exp(dt w/2).
+"""
+import taichi as ti
+
+from . import quaternion as quat
+
+
+@ti.func
+def euler_rhs(w, T, I):
+    """dw/dt in the body frame for principal inertia I (vector of the three)."""
+    return (T - w.cross(I * w)) / I
+
+
+@ti.func
+def walton_braun(w_half, T_body, I, dt, kick):
+    """Advance the body-frame angular velocity from n-1/2 to n+1/2.
+    kick = 1 (0.5 on the first step). Returns (w^{n+1/2}, dw/dt at n)."""
+    w_n = w_half + (kick - 0.5) * dt * euler_rhs(w_half, T_body, I)     # predictor
+    w_new = w_half + kick * dt * euler_rhs(w_n, T_body, I)
+    w_n = w_half + ((kick - 0.5) / kick) * (w_new - w_half)              # corrector
+    al = euler_rhs(w_n, T_body, I)
+    return w_half + kick * dt * al, al
+
+
+@ti.func
+def advance_quaternion(q, w_new, dt, exponential: ti.template()):
+    qn = q
+    if ti.static(exponential):
+        qn = quat.mul(q, quat.exp_body(w_new, dt))
+    else:
+        q_mid = (q + 0.5 * dt * quat.derivative(q, w_new)).normalized()
+        qn = q + dt * quat.derivative(q_mid, w_new)
+    return qn.normalized()
+
+
+@ti.func
+def gather_forces(s: ti.template(), i):
+    """Total force and moment (world) on body i in a fixed order: static
+    contacts, own pairs (by j), reverse pairs (by owner), gravity."""
+    f = s.body_f_static[i] + s.body_mass[i] * s.gravity[None]
+    t = s.body_t_static[i]
+    for k in range(s.pair_count[i]):
+        fk = s.pair_force[i, k]
+        f += fk
+        t += s.pair_arm_a[i, k].cross(fk)
+    for r in range(s.rev_count[i]):
+        ref = s.rev_ref[i, r]
+        o = ref // s.max_pairs
+        k = ref - o * s.max_pairs
+        fk = s.pair_force[o, k]
+        f -= fk
+        t -= s.pair_arm_b[o, k].cross(fk)
+    return f, t
+
+
+@ti.func
+def move_body(s: ti.template(), i):
+    """Stage 2: integrate body i; flag a list rebuild or an instability."""
+    dt = s.dt[None]
+    kick = s.kick[None]
+    f, t = gather_forces(s, i)
+    a = f / s.body_mass[i]
+    v = s.body_v[i] + kick * dt * a
+    s.body_a[i] = a
+    s.body_v[i] = v
+    s.body_x[i] += dt * v
+    if ti.static(s.rotation):
+        q = s.body_q[i]
+        w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick)
+        s.body_w[i] = w
+        s.body_alpha[i] = al
+        s.body_q[i] = advance_quaternion(q, w, dt, s.exponential)
+    # surface displacement since the last build: translation + rim chord of the rotation
+    c = ti.abs(s.body_q[i].dot(s.body_q_ref[i]))
+    chord = 2.0 * s.body_R1[i] * ti.sqrt(ti.max(0.0, 1.0 - ti.min(c, 1.0) ** 2))
+    disp = (s.body_x[i] - s.body_x_ref[i]).norm() + chord
+    if not (disp <= 0.5 * s.skin[None]):
+        ti.atomic_or(s.status[None], 1)
+    if not (v.norm() <= s.max_speed[None]):
+        ti.atomic_or(s.status[None], 2)
+        ti.atomic_max(s.bad_body[None], i)

@@ -1,0 +1,169 @@
+"""Broad phase: uniform grid over body centres and Verlet lists with a skin.
+
+Pairs are kept in *half lists* (body i stores its neighbours j > i, sorted by
+j) and each body keeps a *reverse list* of the (i, slot) pairs it appears in,
+sorted by i. The step gathers forces through these lists in a fixed order, so
+results do not depend on thread scheduling. Lists are rebuilt only when some
+body's surface may have moved half the skin (translation plus rim chord of
+the rotation since the last build); tangential history is carried from the
+old lists to the new ones.
+
+Static segments are registered once, on the host, in the grid's (x, y)
+columns that their inflated bounding box covers.
+"""
+
+import numpy as np
+
+
+def static_columns(seg_a, seg_b, seg_radius, lo, cell, nx, ny, reach):
+    """CSR lists of static segments per (x, y) grid column.
+
+    A segment is listed in every column that its bounding box, grown by its
+    radius and `reach` (largest body bounding radius + skin), touches.
+    Returns (start (nx*ny+1,), items) as int32 arrays.
+    """
+    cols = [[] for _ in range(nx * ny)]
+    for s in range(len(seg_radius)):
+        grow = seg_radius[s] + reach
+        bl = np.minimum(seg_a[s], seg_b[s])[:2] - grow
+        bh = np.maximum(seg_a[s], seg_b[s])[:2] + grow
+        i0, j0 = np.clip(((bl - lo[:2]) // cell).astype(int), 0, [nx - 1, ny - 1])
+        i1, j1 = np.clip(((bh - lo[:2]) // cell).astype(int), 0, [nx - 1, ny - 1])
+        for ix in range(i0, i1 + 1):
+            for iy in range(j0, j1 + 1):
+                cols[ix * ny + iy].append(s)
+    start = np.zeros(nx * ny + 1, np.int32)
+    start[1:] = np.cumsum([len(c) for c in cols])
+    items = np.array([s for c in cols for s in c] or [0], np.int32)
+    return start, items, max((len(c) for c in cols), default=0)
+
+
+# ---------------------------------------------------------------- Taichi stages
+import taichi as ti  # noqa: E402
+
+from . import quaternion as quat  # noqa: E402
+from .kinds import BodyKind  # noqa: E402
+
+
+@ti.func
+def cell_coords(s: ti.template(), x):
+    c = ti.cast(ti.floor((x - s.grid_lo) / s.cell_size), ti.i32)
+    return ti.math.clamp(c, 0, s.grid_dims - 1)
+
+
+@ti.func
+def cell_index(s: ti.template(), c):
+    return (c[0] * s.grid_dims[1] + c[1]) * s.grid_dims[2] + c[2]
+
+
+@ti.func
+def save_old_lists(s: ti.template(), i):
+    """Stage R1: keep the old lists and their history; empty reverse lists."""
+    s.old_count[i] = s.pair_count[i]
+    for k in range(s.pair_count[i]):
+        s.old_j[i, k] = s.pair_j[i, k]
+        s.old_ft[i, k] = s.pair_ft[i, k]
+    s.old_scount[i] = s.spair_count[i]
+    for k in range(s.spair_count[i]):
+        s.old_sid[i, k] = s.spair_id[i, k]
+        s.old_sft[i, k] = s.spair_ft[i, k]
+    s.rev_count[i] = 0
+
+
+@ti.func
+def may_touch(s: ti.template(), i, j, skin):
+    """Could bodies i and j touch before the next rebuild? Bounding spheres,
+    then for two disks the slab test |(xj - xi).ni| <= R2i + R1j |ni x nj| + R2j + skin."""
+    xi = s.body_x[i]
+    xj = s.body_x[j]
+    d = xj - xi
+    ok = d.norm() < s.body_rho[i] + s.body_rho[j] + skin
+    if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
+        ni = quat.rotate(s.body_q[i], ti.math.vec3(0.0, 0.0, 1.0))
+        nj = quat.rotate(s.body_q[j], ti.math.vec3(0.0, 0.0, 1.0))
+        sn = ni.cross(nj).norm()
+        if ti.abs(d.dot(ni)) > s.body_R2[i] + s.body_R1[j] * sn + s.body_R2[j] + skin:
+            ok = False
+        if ti.abs(d.dot(nj)) > s.body_R2[j] + s.body_R1[i] * sn + s.body_R2[i] + skin:
+            ok = False
+    return ok
+
+
+@ti.func
+def build_lists(s: ti.template(), i, skin):
+    """Stage R4: the half list of body i (sorted by j), its static segments,
+    history carried from the old lists, reverse entries on the partners."""
+    ci = cell_coords(s, s.body_x[i])
+    cnt = 0
+    for dx, dy, dz in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
+        c = ci + ti.math.ivec3(dx, dy, dz)
+        if (c >= 0).all() and (c < s.grid_dims).all():
+            cell = cell_index(s, c)
+            for r in range(s.cell_start[cell], s.cell_start[cell + 1]):
+                j = s.cell_items[r]
+                if j > i and may_touch(s, i, j, skin):
+                    if cnt < s.max_pairs:
+                        # insertion keeps the list sorted by j
+                        k = cnt
+                        while k > 0 and s.pair_j[i, k - 1] > j:
+                            s.pair_j[i, k] = s.pair_j[i, k - 1]
+                            k -= 1
+                        s.pair_j[i, k] = j
+                    cnt += 1
+    ti.atomic_max(s.overflow[0], cnt)
+    cnt = ti.min(cnt, s.max_pairs)
+    s.pair_count[i] = cnt
+    # carry history: both lists sorted, merge
+    o = 0
+    for k in range(cnt):
+        j = s.pair_j[i, k]
+        ft = ti.math.vec3(0.0)
+        while o < s.old_count[i] and s.old_j[i, o] < j:
+            o += 1
+        if o < s.old_count[i] and s.old_j[i, o] == j:
+            ft = s.old_ft[i, o]
+        s.pair_ft[i, k] = ft
+        r = ti.atomic_add(s.rev_count[j], 1)
+        if r < s.max_pairs:
+            s.rev_ref[j, r] = i * s.max_pairs + k
+        ti.atomic_max(s.overflow[1], r + 1)
+    s.body_x_ref[i] = s.body_x[i]
+    s.body_q_ref[i] = s.body_q[i]
+    if ti.static(s.n_segs > 0):
+        col = ci[0] * s.grid_dims[1] + ci[1]
+        sc = 0
+        for r in range(s.col_start[col], s.col_start[col + 1]):
+            g = s.col_items[r]
+            a = s.seg_a[g]
+            ab = s.seg_b[g] - a
+            t = ti.math.clamp((s.body_x[i] - a).dot(ab) / ti.max(ab.norm_sqr(), 1e-300), 0.0, 1.0)
+            if (s.body_x[i] - a - t * ab).norm() < s.body_rho[i] + s.seg_radius[g] + skin:
+                if sc < s.max_spairs:
+                    s.spair_id[i, sc] = g
+                sc += 1
+        ti.atomic_max(s.overflow[2], sc)
+        sc = ti.min(sc, s.max_spairs)
+        s.spair_count[i] = sc
+        o = 0
+        for k in range(sc):
+            g = s.spair_id[i, k]
+            ft = ti.math.vec3(0.0)
+            while o < s.old_scount[i] and s.old_sid[i, o] < g:
+                o += 1
+            if o < s.old_scount[i] and s.old_sid[i, o] == g:
+                ft = s.old_sft[i, o]
+            s.spair_ft[i, k] = ft
+
+
+@ti.func
+def sort_reverse(s: ti.template(), i):
+    """Stage R5: reverse list of body i sorted by owner (fixed gather order)."""
+    n = ti.min(s.rev_count[i], s.max_pairs)
+    s.rev_count[i] = n
+    for a in range(1, n):
+        v = s.rev_ref[i, a]
+        k = a
+        while k > 0 and s.rev_ref[i, k - 1] > v:
+            s.rev_ref[i, k] = s.rev_ref[i, k - 1]
+            k -= 1
+        s.rev_ref[i, k] = v

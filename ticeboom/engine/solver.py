@@ -1,0 +1,376 @@
+"""Simulation: device fields, the step as a list of stages, and read-back.
+
+One step is one kernel launch with two parallel loops:
+
+    stage 1  contacts.body_contacts   narrow phase + Eqs. 1-3, per body's own pairs,
+                                      static segments and planes; static loads
+    stage 2  motion.move_body         gather forces in fixed order, integrate,
+                                      flag list rebuild / instability
+
+and, only when some body moved half the skin, the list rebuild
+(neighbours.*: save old lists, grid count, prefix sum, scatter, build lists,
+sort reverse lists). Static data (shapes, masses, materials, geometry of
+static bodies) are filled once; the state (positions, velocities,
+orientations, contact history) changes every step.
+"""
+
+from dataclasses import dataclass
+import math
+import time
+
+import numpy as np
+import taichi as ti
+
+from ..builder import SceneData
+from ..errors import ContactOverflowError, InstabilityError, SceneError
+from . import contacts, motion, neighbours
+from .kinds import EdgeRule, RotationScheme
+
+
+@dataclass(frozen=True)
+class EnergyReport:
+    """Energy terms at the time of the last force evaluation [J].
+
+    kinetic_translation, kinetic_rotation, potential (gravity, -m g.x),
+    elastic_normal (k_n delta^2/2), elastic_tangential (|F_t|^2/(2 k_t)):
+    stored terms. damping, slip: cumulative dissipation (>= 0) since the
+    start. balance_error: |E(t) - E(0) + D(t)| / (D(t) + max KE seen), where
+    E is the stored total and D the dissipation (SPEC "Energy balance").
+    """
+    time: float
+    kinetic_translation: float
+    kinetic_rotation: float
+    potential: float
+    elastic_normal: float
+    elastic_tangential: float
+    damping: float
+    slip: float
+    balance_error: float
+
+    @property
+    def stored(self) -> float:
+        return (self.kinetic_translation + self.kinetic_rotation + self.potential
+                + self.elastic_normal + self.elastic_tangential)
+
+    @property
+    def dissipated(self) -> float:
+        return self.damping + self.slip
+
+
+@ti.data_oriented
+class Simulation:
+    """A built scene on the device. Create it with SceneBuilder.build()."""
+
+    def __init__(self, scene: SceneData):
+        self.scene = scene
+        num = scene.numerics
+        self.n = n = scene.n_bodies
+        self.n_planes = len(scene.plane_point)
+        self.n_segs = len(scene.seg_radius)
+        self.n_static = self.n_planes + self.n_segs
+        self.max_pairs = int(num.max_neighbours)
+        self.max_spairs = int(num.max_static_neighbours)
+        self.has_segment_bodies = bool(np.any(scene.kind == 1))
+        self.rotation = True
+        self.exponential = num.rotation == RotationScheme.EXPONENTIAL
+        self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
+        self.chunk = int(num.load_chunk)
+        self.step_count = 0
+        self.time = 0.0
+        self._E0 = None
+        self._ke_max = 0.0
+        self._grid(scene)
+        self._allocate()
+        self._fill()
+        self.rebuild_count = 0
+        self._load_rows: list[np.ndarray] = []
+        self._rebuild()
+
+    # ---------------------------------------------------------------- fields
+    def _grid(self, scene):
+        rho = scene.R1 + scene.R2
+        self.cell = float(2 * rho.max() + scene.numerics.skin)
+        lo, hi = scene.domain_lo, scene.domain_hi
+        dims = np.maximum(1, np.ceil((hi - lo) / self.cell).astype(int))
+        if np.prod(dims) > 50_000_000:
+            raise SceneError("domain", (lo.tolist(), hi.tolist()),
+                             f"a box of at most 5e7 grid cells of {self.cell:.3g} m (got {np.prod(dims):.3g})")
+        self.dims = dims
+        self.n_cells = int(np.prod(dims))
+        reach = rho.max() + scene.numerics.skin
+        self._col_start, self._col_items, _ = neighbours.static_columns(
+            scene.seg_a, scene.seg_b, scene.seg_radius, lo, self.cell, dims[0], dims[1], reach)
+
+    def _allocate(self):
+        n, P, S, M, MS = self.n, max(self.n_planes, 1), max(self.n_segs, 1), self.max_pairs, self.max_spairs
+        f64, i32, i64 = ti.f64, ti.i32, ti.i64
+        V3 = lambda shape: ti.Vector.field(3, f64, shape=shape)  # noqa: E731
+        # scalars (parameters that may change during a run are fields, not globals)
+        for name in ("dt", "kn", "eta", "kt", "par_tol", "face_angle", "skin", "kick", "max_speed"):
+            setattr(self, name, ti.field(f64, shape=()))
+        self.gravity = ti.Vector.field(3, f64, shape=())
+        self.grid_lo = ti.Vector(list(self.scene.domain_lo))
+        self.grid_dims = ti.Vector([int(d) for d in self.dims])
+        self.cell_size = self.cell
+        self.status = ti.field(i32, shape=())
+        self.bad_body = ti.field(i32, shape=())
+        self.overflow = ti.field(i32, shape=3)
+        # static body data
+        self.body_kind = ti.field(i32, shape=n)
+        self.body_material = ti.field(i32, shape=n)
+        self.body_R1 = ti.field(f64, shape=n)
+        self.body_R2 = ti.field(f64, shape=n)
+        self.body_rho = ti.field(f64, shape=n)
+        self.body_mass = ti.field(f64, shape=n)
+        self.body_inertia = V3(n)
+        nm = len(self.scene.material_names)
+        self.mu_flat = ti.field(f64, shape=(nm, nm))
+        self.mu_edge = ti.field(f64, shape=(nm, nm))
+        self.seg_a, self.seg_b = V3(S), V3(S)
+        self.seg_radius = ti.field(f64, shape=S)
+        self.seg_material = ti.field(i32, shape=S)
+        self.plane_point, self.plane_normal = V3(P), V3(P)
+        self.plane_material = ti.field(i32, shape=P)
+        self.plane_active = ti.field(i32, shape=P)
+        self.col_start = ti.field(i32, shape=len(self._col_start))
+        self.col_items = ti.field(i32, shape=len(self._col_items))
+        # state
+        self.body_x, self.body_v, self.body_a = V3(n), V3(n), V3(n)
+        self.body_w, self.body_alpha = V3(n), V3(n)
+        self.body_q = ti.Vector.field(4, f64, shape=n)
+        self.body_x_ref = V3(n)
+        self.body_q_ref = ti.Vector.field(4, f64, shape=n)
+        self.body_f_static, self.body_t_static = V3(n), V3(n)
+        self.body_e_damp = ti.field(f64, shape=n)
+        self.body_e_slip = ti.field(f64, shape=n)
+        # pair lists (half lists, sorted) and their per-slot results
+        self.pair_count = ti.field(i32, shape=n)
+        self.pair_j = ti.field(i32, shape=(n, M))
+        self.pair_ft, self.pair_force = V3((n, M)), V3((n, M))
+        self.pair_arm_a, self.pair_arm_b = V3((n, M)), V3((n, M))
+        self.pair_delta = ti.field(f64, shape=(n, M))
+        self.rev_count = ti.field(i32, shape=n)
+        self.rev_ref = ti.field(i32, shape=(n, M))
+        self.old_count = ti.field(i32, shape=n)
+        self.old_j = ti.field(i32, shape=(n, M))
+        self.old_ft = V3((n, M))
+        # static segment slots and plane slots
+        self.spair_count = ti.field(i32, shape=n)
+        self.spair_id = ti.field(i32, shape=(n, MS))
+        self.spair_ft = V3((n, MS))
+        self.spair_delta = ti.field(f64, shape=(n, MS))
+        self.old_scount = ti.field(i32, shape=n)
+        self.old_sid = ti.field(i32, shape=(n, MS))
+        self.old_sft = V3((n, MS))
+        self.plane_ft = V3((n, P))
+        self.plane_delta = ti.field(f64, shape=(n, P))
+        # grid
+        self.cell_count = ti.field(i32, shape=self.n_cells)
+        self.cell_start = ti.field(i32, shape=self.n_cells + 1)
+        self.cell_items = ti.field(i32, shape=n)
+        self.body_cell = ti.field(i32, shape=n)
+        # static-body loads, one row per buffered step, fixed point
+        self.load_hist = ti.field(i64, shape=(self.chunk, max(self.n_static, 1), 6))
+
+    def _fill(self):
+        sc, num, con = self.scene, self.scene.numerics, self.scene.contact
+        self.dt[None] = num.dt
+        self.kn[None] = con.kn
+        self.eta[None] = con.eta
+        self.kt[None] = con.kt_ratio * con.kn
+        self.face_angle[None] = num.face_angle
+        self.par_tol[None] = max(num.face_angle, 1e-9)
+        self.skin[None] = num.skin
+        self.kick[None] = 0.5
+        self.max_speed[None] = num.max_speed
+        self.gravity[None] = sc.gravity
+        self.body_kind.from_numpy(sc.kind)
+        self.body_material.from_numpy(sc.material)
+        self.body_R1.from_numpy(sc.R1)
+        self.body_R2.from_numpy(sc.R2)
+        self.body_rho.from_numpy(sc.R1 + sc.R2)
+        self.body_mass.from_numpy(sc.mass)
+        self.body_inertia.from_numpy(sc.inertia)
+        self.mu_flat.from_numpy(sc.mu_flat)
+        self.mu_edge.from_numpy(sc.mu_edge)
+        if self.n_segs:
+            self.seg_a.from_numpy(sc.seg_a)
+            self.seg_b.from_numpy(sc.seg_b)
+            self.seg_radius.from_numpy(sc.seg_radius)
+            self.seg_material.from_numpy(sc.seg_material)
+        if self.n_planes:
+            self.plane_point.from_numpy(sc.plane_point)
+            self.plane_normal.from_numpy(sc.plane_normal)
+            self.plane_material.from_numpy(sc.plane_material)
+            self.plane_active.from_numpy(sc.plane_active)
+        self.col_start.from_numpy(self._col_start)
+        self.col_items.from_numpy(self._col_items)
+        self.body_x.from_numpy(sc.x)
+        self.body_v.from_numpy(sc.v)
+        self.body_q.from_numpy(sc.q)
+        self.body_w.from_numpy(sc.w)
+
+    # ---------------------------------------------------------------- kernels
+    @ti.kernel
+    def _step_kernel(self, rec: ti.i32) -> ti.i32:
+        self.status[None] = 0
+        for i in range(self.n):
+            contacts.body_contacts(self, i, rec)      # stage 1: contact forces
+        for i in range(self.n):
+            motion.move_body(self, i)                 # stage 2: integrate
+        return self.status[None]
+
+    @ti.kernel
+    def _rebuild_kernel(self):
+        skin = self.skin[None]
+        for k in range(3):
+            self.overflow[k] = 0
+        for i in range(self.n):
+            neighbours.save_old_lists(self, i)
+        for c in range(self.n_cells):
+            self.cell_count[c] = 0
+        for i in range(self.n):
+            c = neighbours.cell_index(self, neighbours.cell_coords(self, self.body_x[i]))
+            self.body_cell[i] = c
+            ti.atomic_add(self.cell_count[c], 1)
+        ti.loop_config(serialize=True)
+        for c in range(self.n_cells):
+            self.cell_start[c + 1] = self.cell_start[c] + self.cell_count[c]
+            self.cell_count[c] = 0
+        for i in range(self.n):
+            c = self.body_cell[i]
+            r = ti.atomic_add(self.cell_count[c], 1)
+            self.cell_items[self.cell_start[c] + r] = i
+        for i in range(self.n):
+            neighbours.build_lists(self, i, skin)
+        for i in range(self.n):
+            neighbours.sort_reverse(self, i)
+
+    @ti.kernel
+    def _clear_loads(self):
+        for r, g, c in self.load_hist:
+            self.load_hist[r, g, c] = 0
+
+    # ---------------------------------------------------------------- stepping
+    def _rebuild(self):
+        self._rebuild_kernel()
+        self.rebuild_count += 1
+        ov = self.overflow.to_numpy()
+        if ov[0] > self.max_pairs or ov[1] > self.max_pairs:
+            raise ContactOverflowError(
+                f"a body has {max(ov[0], ov[1])} neighbours within reach but "
+                f"numerics.max_neighbours = {self.max_pairs}; raise it (step {self.step_count})")
+        if ov[2] > self.max_spairs:
+            raise ContactOverflowError(
+                f"a body has {ov[2]} static segments within reach but "
+                f"numerics.max_static_neighbours = {self.max_spairs}; raise it (step {self.step_count})")
+
+    def advance(self, steps: int, loads: bool = True):
+        """Advance `steps` steps of dt. Returns the loads on the static bodies
+        for each step, shape (steps, n_static, 6): force [N] then moment about
+        the body's reference point [N m] (plane point; segment midpoint),
+        as exerted by the dynamic bodies on it; None if loads=False."""
+        if not (isinstance(steps, (int, np.integer)) and steps >= 0):
+            raise SceneError("steps", steps, "a non-negative integer")
+        rows = []
+        done = 0
+        while done < steps:
+            m = min(self.chunk, steps - done)
+            self._clear_loads()
+            for r in range(m):
+                st = self._step_kernel(r)
+                self.step_count += 1
+                self.time += self.dt[None]
+                if self.step_count == 1:
+                    self.kick[None] = 1.0
+                    self._E0 = None
+                    self._E0 = self._energy_terms()
+                if st & 2:
+                    raise InstabilityError(
+                        f"step {self.step_count} (t = {self.time:.6g} s): body {self.bad_body[None]} "
+                        f"moves faster than numerics.max_speed = {self.max_speed[None]} m/s or is NaN; "
+                        f"the likely cause is a time step too large for the contact stiffness")
+                if st & 1:
+                    self._rebuild()
+            if loads:
+                rows.append(self.load_hist.to_numpy()[:m, :self.n_static] / contacts.LOAD_SCALE)
+            done += m
+        if loads:
+            return np.concatenate(rows) if rows else np.zeros((0, self.n_static, 6))
+        return None
+
+    def set_plane_active(self, name: str, active: bool):
+        """Switch a plane (e.g. the temporary barrier) on or off."""
+        names = self.scene.static_names[:self.n_planes]
+        if name not in names:
+            raise SceneError("plane", name, f"one of {names}")
+        self.plane_active[names.index(name)] = int(bool(active))
+
+    def set_dt(self, dt: float):
+        if not dt > 0:
+            raise SceneError("dt", dt, "> 0 s")
+        self.dt[None] = dt
+
+    # ---------------------------------------------------------------- read-back
+    def state(self) -> dict[str, np.ndarray]:
+        """Current state as numpy arrays: x (n,3) [m] at step n, v (n,3)
+        [m/s] and w (n,3) body-frame [rad/s] at step n-1/2, q (n,4), normal
+        (n,3) world unit normal (disk axis)."""
+        q = self.body_q.to_numpy()
+        return dict(x=self.body_x.to_numpy(), v=self.body_v.to_numpy(), q=q,
+                    w=self.body_w.to_numpy(), normal=_rotate_z(q))
+
+    def static_names(self) -> list[str]:
+        return list(self.scene.static_names)
+
+    def contact_count(self) -> int:
+        """Number of touching body-body pairs."""
+        return int(np.count_nonzero(self.pair_delta.to_numpy() > 0))
+
+    def _energy_terms(self):
+        s = self.scene
+        dt = self.dt[None]
+        v = self.body_v.to_numpy() - 0.5 * dt * self.body_a.to_numpy()
+        x = self.body_x.to_numpy() - dt * self.body_v.to_numpy()
+        w = self.body_w.to_numpy() - 0.5 * dt * self.body_alpha.to_numpy()
+        m, I = s.mass, s.inertia
+        kt = self.kt[None]
+        kn = self.kn[None]
+        ft2 = (np.sum(self.pair_ft.to_numpy() ** 2) + np.sum(self.plane_ft.to_numpy() ** 2)
+               + np.sum(self.spair_ft.to_numpy() ** 2))
+        d2 = (np.sum(self.pair_delta.to_numpy() ** 2) + np.sum(self.plane_delta.to_numpy() ** 2)
+              + np.sum(self.spair_delta.to_numpy() ** 2))
+        return dict(
+            kinetic_translation=float(0.5 * np.sum(m * np.sum(v * v, 1))),
+            kinetic_rotation=float(0.5 * np.sum(I * w * w)),
+            potential=float(-np.sum(m * (x @ s.gravity))),
+            elastic_normal=float(0.5 * kn * d2),
+            elastic_tangential=float(ft2 / (2 * kt)),
+            damping=float(np.sum(self.body_e_damp.to_numpy())),
+            slip=float(np.sum(self.body_e_slip.to_numpy())))
+
+    def energy(self) -> EnergyReport:
+        """Energy terms and the balance error (see EnergyReport)."""
+        if self.step_count == 0:
+            self.advance(0)
+            e = dict(kinetic_translation=float(0.5 * np.sum(self.scene.mass * np.sum(self.scene.v ** 2, 1))),
+                     kinetic_rotation=0.0, potential=float(-np.sum(self.scene.mass * (self.scene.x @ self.scene.gravity))),
+                     elastic_normal=0.0, elastic_tangential=0.0, damping=0.0, slip=0.0)
+            return EnergyReport(time=0.0, balance_error=0.0, **e)
+        e = self._energy_terms()
+        stored = lambda d: sum(d[k] for k in ("kinetic_translation", "kinetic_rotation", "potential",  # noqa: E731
+                                             "elastic_normal", "elastic_tangential"))
+        e0 = self._E0
+        diss = e["damping"] + e["slip"] - e0["damping"] - e0["slip"]
+        self._ke_max = max(self._ke_max, e["kinetic_translation"] + e["kinetic_rotation"],
+                           e0["kinetic_translation"] + e0["kinetic_rotation"])
+        resid = stored(e) - stored(e0) + diss
+        scale = diss + self._ke_max
+        err = abs(resid) / scale if scale > 0 else 0.0
+        return EnergyReport(time=self.time - self.dt[None], balance_error=err, **e)
+
+
+def _rotate_z(q: np.ndarray) -> np.ndarray:
+    """World image of body +z for unit quaternions (n, 4)."""
+    w, x, y, z = q.T
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)

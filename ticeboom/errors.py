@@ -1,0 +1,22 @@
+"""Errors a user can act on. None of them is a traceback from a kernel."""
+
+
+class TiceboomError(Exception):
+    """Base class."""
+
+
+class SceneError(TiceboomError, ValueError):
+    """A scene field is invalid: names the field, the value and what is allowed."""
+
+    def __init__(self, field: str, value, allowed: str, source: str | None = None):
+        self.field, self.value, self.allowed, self.source = field, value, allowed, source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{field} = {value!r}: {allowed}")
+
+
+class ContactOverflowError(TiceboomError, RuntimeError):
+    """A fixed-capacity contact buffer would have dropped a neighbour."""
+
+
+class InstabilityError(TiceboomError, RuntimeError):
+    """The run became unphysical (NaN, runaway speed): stopped, state kept."""

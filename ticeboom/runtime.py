@@ -1,0 +1,29 @@
+"""Taichi initialisation: called once per process, by the CLI or a test fixture."""
+from __future__ import annotations
+
+import taichi as ti
+
+from .errors import SceneError
+
+_ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gpu": "gpu"}
+_state = {"arch": None}
+
+
+def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
+    """Initialise Taichi once (f64). arch: cpu (default), cuda, vulkan, metal,
+    gpu; threads: CPU threads (default: all). Returns the arch in use.
+    A second call with the same arguments is a no-op."""
+    if arch not in _ARCHS:
+        raise SceneError("arch", arch, f"one of {sorted(_ARCHS)}")
+    if _state["arch"] is not None:
+        return _state["arch"]
+    kw = dict(arch=getattr(ti, _ARCHS[arch]), default_fp=ti.f64, default_ip=ti.i32,
+              random_seed=seed, debug=debug, log_level=ti.WARN)
+    if threads:
+        kw["cpu_max_num_threads"] = int(threads)
+    ti.init(**kw)
+    got = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    if arch not in ("cpu", "gpu") and got != arch:
+        raise SceneError("arch", arch, f"this machine has no working {arch} backend (Taichi fell back to {got})")
+    _state["arch"] = got
+    return got
