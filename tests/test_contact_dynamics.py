@@ -1,0 +1,151 @@
+"""Collisions against the linear spring-dashpot solution (Eq. 1), friction
+(Eqs. 2-3) and the edge/flat rule."""
+import numpy as np
+import pytest
+
+import ticeboom as tb
+from physics_helpers import R1, R2, builder, clamped_spring_dashpot, linear_spring_dashpot, tilt_q
+from ticeboom.shapes import disk_mass_properties
+
+M = disk_mass_properties(R1, R2, 920.0).mass
+
+
+def collide(sim, axis, steps_max=4000):
+    """Step one at a time until the bodies separate; return (v_rel after / before, duration)."""
+    v0 = sim.state()["v"]
+    rel0 = (v0[0] - v0[1])[axis] if len(v0) > 1 else v0[0][axis]
+    t_in = t_out = None
+    for s in range(steps_max):
+        sim.advance(1, loads=False)
+        c = np.abs(sim.body_a.to_numpy()).max() > 0     # a force acts (no gravity here)
+        if c and t_in is None:
+            t_in = sim.time - sim.dt[None]
+        if t_in is not None and not c:
+            t_out = sim.time - sim.dt[None]
+            break
+    v = sim.state()["v"]
+    rel = (v[0] - v[1])[axis] if len(v) > 1 else v[0][axis]
+    return -rel / rel0, t_out - t_in
+
+
+@pytest.mark.parametrize("dt", [2.5e-4])
+def test_head_on_edge_collision_matches_spring_dashpot(dt):
+    # Reduced mass m/2: zeta = 0.181, e = 0.561, t_c = 22.8 ms (linear, tensile allowed).
+    # The engine's law is clamped (no tension): compare with the clamped ODE, tolerance ~ dt.
+    sb = builder(dt=dt)
+    gap = 1e-3
+    sb.add_floes([[0, 0, 0], [2 * (R1 + R2) + gap, 0, 0]], R1, R2, v=[[0.05, 0, 0], [-0.05, 0, 0]])
+    sim = sb.build()
+    e, tc = collide(sim, 0)
+    zeta, e_lin, tc_lin = linear_spring_dashpot(M / 2, 2000.0, 5.15)
+    e_ref, tc_ref = clamped_spring_dashpot(M / 2, 2000.0, 5.15)
+    assert zeta == pytest.approx(0.181, abs=1e-3) and e_lin == pytest.approx(0.561, abs=1e-3)
+    assert tc_lin == pytest.approx(0.0228, abs=1e-4)
+    assert e == pytest.approx(e_ref, abs=0.01)
+    assert tc == pytest.approx(tc_ref, abs=2 * dt)
+    # clamping ends the contact before the overlap closes: shorter, and more elastic
+    assert tc_ref < tc_lin and e_ref > e_lin
+
+
+def test_floe_flat_onto_plane_matches_spring_dashpot():
+    # Floe (mass m) against a fixed plane: zeta = 0.128, e = 0.667, t_c = 31.9 ms (linear law).
+    dt = 2.5e-4
+    sb = builder(dt=dt)
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall")
+    sb.add_floes([[0, 0, R2 + 1e-4]], R1, R2, v=[[0, 0, -0.05]])
+    sim = sb.build()
+    e, tc = collide(sim, 2)
+    zeta, e_lin, tc_lin = linear_spring_dashpot(M, 2000.0, 5.15)
+    assert (zeta, e_lin, tc_lin) == pytest.approx((0.128, 0.667, 0.0319), abs=1e-3)
+    e_ref, tc_ref = clamped_spring_dashpot(M, 2000.0, 5.15)
+    assert e == pytest.approx(e_ref, abs=0.01)
+    assert tc == pytest.approx(tc_ref, abs=2 * dt)
+    # a flat face contact exerts no torque: the floe does not start to spin
+    assert np.abs(sim.state()["w"]).max() < 1e-9
+
+
+def test_sphere_collision_matches_spring_dashpot():
+    # Spheres (R1 = 0) of radius 70 mm, head on: reduced mass m/2.
+    dt = 2.5e-4
+    r = 0.07
+    m = 4 / 3 * np.pi * r**3 * 920.0
+    sb = builder(dt=dt, kn=2e4)
+    sb.add_floes([[0, 0, 0], [2 * r + 1e-4, 0, 0]], 0.0, r, v=[[0.1, 0, 0], [-0.1, 0, 0]])
+    sim = sb.build()
+    e, tc = collide(sim, 0)
+    e_ref, tc_ref = clamped_spring_dashpot(m / 2, 2e4, 5.15)
+    assert e == pytest.approx(e_ref, abs=0.01)
+    assert tc == pytest.approx(tc_ref, abs=2 * dt)
+
+
+@pytest.mark.parametrize("theta_deg, sticks", [(15.0, True), (30.0, False)])
+def test_inclined_plane_stick_and_slide(theta_deg, sticks):
+    # Floe lying flat on a plane inclined by theta, mu = 0.35 (tan 15 deg = 0.27 < mu < tan 30 deg = 0.58).
+    # Sliding: a = g (sin theta - mu cos theta); sticking: no sustained motion.
+    mu, g, dt = 0.35, 9.81, 5e-4
+    th = np.radians(theta_deg)
+    nrm = np.array([-np.sin(th), 0.0, np.cos(th)])        # plane normal, downhill is +x
+    sb = builder(dt=dt, gravity=(0, 0, -g), mu_wall=mu)
+    sb.add_plane((0, 0, 0), nrm, "wall")
+    q = tilt_q(-th, (0, 1, 0))                            # floe normal along the plane normal
+    sb.add_floes([nrm * (R2 - g * M * np.cos(th) / 2000.0)], R1, R2, q=[q])
+    sim = sb.build()
+    sim.advance(int(0.2 / dt), loads=False)
+    x0, v0 = sim.state()["x"][0].copy(), sim.state()["v"][0].copy()
+    T = 0.3
+    sim.advance(int(T / dt), loads=False)
+    x1, v1 = sim.state()["x"][0], sim.state()["v"][0]
+    down = -np.array([np.cos(th), 0, np.sin(th)])
+    if sticks:
+        # Eq. 2 has no tangential damping: a sticking floe may oscillate on its
+        # tangential spring, but only within the spring's static deflection m g sin(theta) / k_t
+        assert np.linalg.norm(x1 - x0) < 2 * M * g * np.sin(th) / (0.6 * 2000.0)
+    else:
+        a = (v1 - v0) @ down / T
+        assert a == pytest.approx(g * (np.sin(th) - mu * np.cos(th)), rel=0.01)
+    assert np.abs(sim.state()["normal"][0] - nrm).max() < 1e-3
+
+
+def coulomb_ratios(rule, tilt_b):
+    """Floe B slides fast over floe A (gross slip). Returns F_t / F_n on A in
+    the contact frame at every step with a force. tilt_b = None: coplanar
+    rim-to-rim (normal along the line of centres); tilt_b = angle: B above A,
+    tilted, its rim on A's face (normal = A's face normal, +z)."""
+    sb = builder(dt=1e-4, edge_rule=rule, eta=0.0)
+    if tilt_b is None:
+        sb.add_floes([[0, 0, 0], [2 * (R1 + R2) + 1e-4, 0, 0]], R1, R2, v=[[0, 0, 0], [-0.02, 0.3, 0]])
+    else:
+        lift = R1 * np.sin(tilt_b) + 2 * R2 + 1e-4
+        sb.add_floes([[0, 0, 0], [0.0, 0, lift]], R1, R2, q=[[1, 0, 0, 0], tilt_q(tilt_b, (1, 0, 0))],
+                     v=[[0, 0, 0], [0.3, 0, -0.02]])
+    sim = sb.build()
+    out = []
+    for _ in range(600):
+        sim.advance(1, loads=False)
+        f = sim.pair_force.to_numpy()[0, 0]
+        st = sim.state()
+        x = st["x"] - sim.dt[None] * st["v"]          # positions at the force evaluation
+        n = (x[0] - x[1]) / np.linalg.norm(x[0] - x[1]) if tilt_b is None else np.array([0, 0, -1.0])
+        fn = f @ n
+        if fn > 1e-6:
+            out.append(np.linalg.norm(f - fn * n) / fn)
+    return np.array(out)
+
+
+def test_edge_rule_rim_to_rim_uses_mu_edge():
+    # Both closest points on rims: mu_e = 0.9 (SPEC edge/flat rule); slipping contacts
+    # sit on the Coulomb cap |F_t| = mu F_n (Eq. 2 and the scaling after it)
+    r = coulomb_ratios(tb.EdgeRule.BOTH, None)
+    assert len(r) > 20
+    assert r.max() <= 0.9 * (1 + 1e-6)
+    assert np.median(r) == pytest.approx(0.9, rel=2e-3)
+
+
+@pytest.mark.parametrize("rule, mu", [(tb.EdgeRule.BOTH, 0.35), (tb.EdgeRule.EITHER, 0.9)])
+def test_edge_rule_rim_on_face(rule, mu):
+    # A rim touching a flat face: mu_s under the default rule (a flat face is involved),
+    # mu_e under the EITHER rule.
+    r = coulomb_ratios(rule, np.radians(30))
+    assert len(r) > 20
+    assert r.max() <= mu * (1 + 1e-6)
+    assert np.median(r) == pytest.approx(mu, rel=2e-3)
