@@ -54,15 +54,23 @@ The remaining 1-D integral is done with
    ``sin(psi - tilt) = (R1 sin(tilt) - zc) / R2`` and
    ``sin(psi + tilt) = -(zc + R1 sin(tilt)) / R2``; at ``tilt = 0`` they
    are the step ``s = -zc`` of the flat floe, integrated exactly;
-3. on each sub-interval the map ``psi = psi_a + (psi_b - psi_a) u^2 (3 - 2u)``
-   followed by ``n``-point Gauss-Legendre in ``u``.  At a tangency the
-   integrand behaves as ``(psi - psi0)^(3/2)``; the cubic map turns this
-   into ``u^3`` times an analytic function, so every piece is analytic and
-   the rule converges **exponentially** (spectrally) in ``n`` (measured for
-   the paper floe at generic states: max relative error ~2e-4 at n = 2,
-   ~3e-8 at n = 4, ~5e-12 at n = 8, machine precision from n ~ 12; error
-   ratio per added node ~ 0.1).  Without the splitting it would be only
-   O(n^-2..-3).
+3. on each sub-interval (tilt > 0) the map ``psi = psi_a + (psi_b - psi_a)
+   u^2 (3 - 2u)`` followed by ``n``-point Gauss-Legendre in ``u``.  At a
+   tangency the integrand behaves as ``(psi - psi0)^(3/2)``; the cubic map is
+   quadratic at both ends and turns this into ``u^3`` times an analytic
+   function, so every piece is analytic.  It also clusters nodes at
+   ``psi = +-pi/2``, where tangencies of the analytic continuation (the inner
+   sheet of the torus) can lie just outside the interval.  At tilt 0 the
+   pieces are analytic with a plain step between them: identity map.
+
+Order: the rule converges **exponentially** in ``n`` (error ~ 10^(-0.7 n)).
+Measured for the paper floe, max over 400 random (zc, tilt) states of the
+error in V_sub / V and in the moments V_sub b / (V (R1 + R2)), against
+n = 80: 3e-2 (n = 4), 2e-4 (8), 4e-7 (12), 2.5e-10 (16), 7e-14 (20), round-off
+(~1e-15) from n ~ 24; the tilted sphere against the exact cap gives the same
+rate.  ``n = 20`` (default, 7 x 20 = 140 nodes per state) is at ~1e-13.
+Without the splitting at tangencies the same rule is only algebraic
+(measured ~ n^-2.5).
 
 Tables
 ------
@@ -244,8 +252,8 @@ def submerged(R1: float, R2: float, zc, tilt, n: int = DEFAULT_N_QUAD):
         reduced to ``[0, pi/2]`` as in the module docstring).  Broadcast with ``zc``.
     n : int
         Gauss-Legendre nodes per sub-interval (7 sub-intervals).  The error
-        falls exponentially with ``n``; ``n = 12`` is at machine precision
-        for the paper floe.
+        falls exponentially with ``n`` (~10^(-0.7 n)); the default 20 gives
+        ~1e-13 relative, n >= 24 round-off.
 
     Returns
     -------
@@ -331,11 +339,15 @@ class BuoyancyTable:
     V_total : float         floe volume [m^3]
     n_quad : int            quadrature nodes per sub-interval used to build it
 
-    ``lookup`` interpolates bilinearly.  With the default grid the measured
-    worst-case deviation from the direct ``submerged`` at off-grid points is
-    below ``3e-3 V`` in volume and ``3e-3 V (R1+R2)`` in the moments
-    ``V_sub b_t``, ``V_sub b_n`` (largest near the flat-face kink
-    ``zc = +-R2 cos(tilt)`` at small tilt; elsewhere ~1e-5 V).
+    ``lookup`` interpolates bilinearly.  Measured for the default grid
+    (321 x 91, paper floe) against the direct ``submerged`` at random
+    off-grid points: 99 % of the points within ``5e-4 V`` in volume and
+    ``5e-4 V (R1+R2)`` in the moments ``V_sub b_t``, ``V_sub b_n``; worst case
+    ``< 6e-3`` (about ``4e-3`` seen) at the flat-face kinks
+    ``zc ~ +-R2`` for tilt below ~2 deg, where V_sub has a kink in zc and
+    varies on a tilt scale ``|zc -+ R2| / R1``; ``< 1e-3`` for tilt > 0.1 rad.
+    Use a finer grid (``n_depth``, ``n_tilt``) for more; the error is O(h^2)
+    where V_sub is smooth and O(h) at the kinks.
     """
 
     R1: float

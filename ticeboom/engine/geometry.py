@@ -33,7 +33,7 @@ from .kinds import BodyKind
 
 vec3 = ti.math.vec3
 RIM_SAMPLES = 12
-ROOT_ITERS = 60
+ROOT_ITERS = 100
 EDGE_FRAC = 1.0 - 1e-9
 
 
@@ -73,67 +73,83 @@ def on_rim(p, c, R) -> ti.i32:
 
 
 @ti.func
-def _rim_slope(c, u, v, R, th, cb, nb, Rb):
-    """Derivative in theta of |p(theta) - P_B(p(theta))|^2, p on the rim."""
+def _rim_eval(c, u, v, R, th, cb, nb, Rb):
+    """Point on the rim at angle th, its squared distance g to disk B and
+    dg/dtheta = 2 (p - P_B(p)) . dp/dtheta (exact: P_B is a convex projection)."""
     ct = ti.cos(th)
     st = ti.sin(th)
     p = c + R * (ct * u + st * v)
     q, e = point_disk(p, cb, nb, Rb)
     dp = R * (-st * u + ct * v)
-    return 2.0 * (p - q).dot(dp)
+    return (p - q).norm_sqr(), 2.0 * (p - q).dot(dp)
+
+
+@ti.func
+def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
+    """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi): false position (Illinois)
+    alternating with bisection, so the bracket at least halves every two steps."""
+    th = 0.5 * (lo + hi)
+    side = 0
+    for it in range(ROOT_ITERS):
+        if it % 2 == 0:
+            th = (lo * dhi - hi * dlo) / (dhi - dlo)
+        else:
+            th = 0.5 * (lo + hi)
+        if hi - lo < 1e-13:
+            break
+        g, d = _rim_eval(c, u, v, R, th, cb, nb, Rb)
+        if d > 0.0:
+            hi = th
+            dhi = d
+            if side == 1:
+                dlo *= 0.5
+            side = 1
+        elif d < 0.0:
+            lo = th
+            dlo = d
+            if side == -1:
+                dhi *= 0.5
+            side = -1
+        else:
+            break
+    return th
 
 
 @ti.func
 def rim_vs_disk(c, n, R, cb, nb, Rb):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb).
+    The rim is sampled at RIM_SAMPLES angles; every interval where the slope
+    turns from negative to non-negative holds a local minimum and is refined.
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     u, v = perpendicular_basis(n)
     h = 2.0 * math.pi / RIM_SAMPLES
     best_th = 0.0
     best_g = 1e300
-    for k in range(RIM_SAMPLES):
+    g0, d0 = _rim_eval(c, u, v, R, 0.0, cb, nb, Rb)
+    g_prev = g0
+    d_prev = d0
+    if g0 < best_g:
+        best_g = g0
+    for k in range(1, RIM_SAMPLES + 1):
         th = h * k
-        p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
-        q, e = point_disk(p, cb, nb, Rb)
-        g = (p - q).norm_sqr()
+        g, d = _rim_eval(c, u, v, R, th, cb, nb, Rb)
+        if k == RIM_SAMPLES:
+            g = g0
+            d = d0
         if g < best_g:
             best_g = g
             best_th = th
-    # bracket the minimum next to the best sample, then Illinois false position
-    d0 = _rim_slope(c, u, v, R, best_th, cb, nb, Rb)
-    lo = best_th
-    hi = best_th
-    dlo = d0
-    dhi = d0
-    if d0 < 0.0:
-        hi = best_th + h
-        dhi = _rim_slope(c, u, v, R, hi, cb, nb, Rb)
-    elif d0 > 0.0:
-        lo = best_th - h
-        dlo = _rim_slope(c, u, v, R, lo, cb, nb, Rb)
-    th = best_th
-    if dlo < 0.0 and dhi > 0.0:
-        side = 0
-        for it in range(ROOT_ITERS):
-            th = (lo * dhi - hi * dlo) / (dhi - dlo)
-            if hi - lo < 1e-13:
-                break
-            d = _rim_slope(c, u, v, R, th, cb, nb, Rb)
+        if d_prev < 0.0 and d >= 0.0:
+            t_ref = th
             if d > 0.0:
-                hi = th
-                dhi = d
-                if side == 1:
-                    dlo *= 0.5
-                side = 1
-            elif d < 0.0:
-                lo = th
-                dlo = d
-                if side == -1:
-                    dhi *= 0.5
-                side = -1
-            else:
-                break
-    p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
+                t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, d, cb, nb, Rb)
+            gr, dr = _rim_eval(c, u, v, R, t_ref, cb, nb, Rb)
+            if gr < best_g:
+                best_g = gr
+                best_th = t_ref
+        g_prev = g
+        d_prev = d
+    p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)
     q, e = point_disk(p, cb, nb, Rb)
     return p, q, (p - q).norm_sqr()
 
@@ -209,7 +225,10 @@ def disk_segment(c, n, R, s0, s1, par_tol):
                 ghi = g1
                 side = 0
                 for it in range(ROOT_ITERS):
-                    t = (lo * ghi - hi * glo) / (ghi - glo)
+                    if it % 2 == 0:
+                        t = (lo * ghi - hi * glo) / (ghi - glo)
+                    else:
+                        t = 0.5 * (lo + hi)
                     if hi - lo < 1e-14:
                         break
                     g = _seg_slope(s0, d, t, c, n, R)
@@ -273,7 +292,7 @@ def segment_segment(p0, p1, q0, q1):
         else:
             b = d1.dot(d2)
             den = a * e - b * b
-            if den > 1e-12 * a * e:
+            if den > 1e-16 * a * e:
                 s = ti.math.clamp((b * f - c * e) / den, 0.0, 1.0)
                 t = (b * s + f) / e
                 if t < 0.0:

@@ -36,7 +36,7 @@ def walton_braun(w_half, T_body, I, dt, kick):
 def advance_quaternion(q, w_new, dt, exponential: ti.template()):
     qn = q
     if ti.static(exponential):
-        qn = quat.mul(q, quat.exp_body(w_new, dt))
+        qn = quat.exp_step(q, w_new, dt)
     else:
         q_mid = (q + 0.5 * dt * quat.derivative(q, w_new)).normalized()
         qn = q + dt * quat.derivative(q_mid, w_new)

@@ -35,12 +35,12 @@ def derivative(q, w_body):
 
 
 @ti.func
-def exp_body(w_body, dt):
-    """exp(1/2 dt w_body) as a unit quaternion (rotation by |w| dt about w)."""
-    ang = w_body.norm() * dt
-    r = ti.math.vec4(1.0, 0.0, 0.0, 0.0)
-    if ang > 1e-300:
-        ax = w_body.normalized()
-        s = ti.sin(0.5 * ang)
-        r = ti.math.vec4(ti.cos(0.5 * ang), s * ax[0], s * ax[1], s * ax[2])
-    return r
+def exp_step(q, w_body, dt):
+    """q (x) exp(dt w_body / 2): exact rotation by |w| dt about w (body frame),
+    written as cos(a/2) q + 2 sin(a/2)/|w| dq/dt with a = |w| dt."""
+    wn = w_body.norm()
+    half = 0.5 * wn * dt
+    k = dt   # limit of 2 sin(a/2)/|w| as |w| -> 0
+    if half > 1e-8:
+        k = 2.0 * ti.sin(half) / wn
+    return ti.cos(half) * q + k * derivative(q, w_body)

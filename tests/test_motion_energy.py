@@ -1,0 +1,283 @@
+"""Rotation (Euler's equations, quaternions), energy bookkeeping, momentum,
+static loads, determinism."""
+import numpy as np
+import pytest
+
+import ticeboom as tb
+from physics_helpers import R1, R2, builder, tilt_q
+from ticeboom.engine.solver import _rotate_z
+
+
+def world_angular_momentum(sim):
+    """L = R(q) I w at t^{n+1/2}: w is stored at the half step, q at n+1, so q is
+    taken back half a step, q^{n+1/2} = q^{n+1} - dt/4 q (x) (0, w)."""
+    st = sim.state()
+    dt = sim.dt[None]
+    L = np.zeros(3)
+    for q, w, I in zip(st["q"], st["w"], sim.scene.inertia):
+        qh = q - 0.25 * dt * _qmul(q, np.r_[0.0, w])
+        L += _rotate_vec(qh / np.linalg.norm(qh), I * w)
+    return L
+
+
+def _qmul(a, b):
+    return np.array([a[0] * b[0] - a[1:] @ b[1:], *(a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:]))])
+
+
+def _rotate_vec(q, v):
+    w, u = q[0], q[1:]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+@pytest.mark.parametrize("scheme", [tb.RotationScheme.WALTON_BRAUN, tb.RotationScheme.EXPONENTIAL])
+def test_torque_free_spin_keeps_angular_momentum_and_energy(scheme):
+    # Free asymmetric spin: L = R(q) I w and E = w.I w / 2 are invariants of Euler's equations.
+    # Errors must shrink with dt (second-order scheme): compare dt and dt/2.
+    errs = []
+    for dt in (2e-3, 1e-3):
+        sb = builder(dt=dt, rotation=scheme)
+        sb.add_floes([[0, 0, 0]], R1, R2, w=[[3.0, 0.5, 8.0]])
+        sim = sb.build()
+        sim.advance(1, loads=False)
+        L0 = world_angular_momentum(sim)
+        E0 = sim.energy().kinetic_rotation
+        sim.advance(int(2.0 / dt), loads=False)
+        L1 = world_angular_momentum(sim)
+        E1 = sim.energy().kinetic_rotation
+        errs.append((np.linalg.norm(L1 - L0) / np.linalg.norm(L0), abs(E1 - E0) / E0))
+        assert np.linalg.norm(sim.state()["q"], axis=1) == pytest.approx(1.0, abs=1e-12)
+    (l1, e1), (l2, e2) = errs
+    assert l1 < 2e-3 and e1 < 2e-3
+    assert l2 < l1 / 3 and e2 < e1 / 3 + 1e-12
+
+
+def test_floe_tipped_on_its_rim_falls_flat():
+    # A floe standing at 60 degrees on a bed falls and comes to rest flat (|n_z| -> 1).
+    sb = builder(dt=5e-4, gravity=(0, 0, -9.81), mu_wall=0.5)
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall")
+    tilt = np.radians(60)
+    z = R1 * np.sin(tilt) + R2 + 1e-4
+    sb.add_floes([[0, 0, z]], R1, R2, q=[tilt_q(tilt)])
+    sim = sb.build()
+    sim.advance(int(3.0 / 5e-4), loads=False)
+    st = sim.state()
+    assert abs(st["normal"][0, 2]) > 0.9999
+    assert st["x"][0, 2] == pytest.approx(R2, abs=2e-3)
+    assert np.linalg.norm(st["v"][0]) < 1e-2
+
+
+def _box_of_floes(dt, eta, mu, n_side=3, seed=3, speed=0.3, spin=3.0, lift=0.05):
+    rng = np.random.default_rng(seed)
+    sb = builder(dt=dt, eta=eta, mu_ice=(mu, mu), mu_wall=mu, gravity=(0, 0, -9.81))
+    L = 0.6
+    for p, nrm in [((0, 0, 0), (0, 0, 1)), ((-L / 2, 0, 0), (1, 0, 0)), ((L / 2, 0, 0), (-1, 0, 0)),
+                   ((0, -L / 2, 0), (0, 1, 0)), ((0, L / 2, 0), (0, -1, 0))]:
+        sb.add_plane(p, nrm, "wall")
+    g = np.linspace(-0.16, 0.16, n_side)
+    x = np.array([[a, b, lift + 0.04 * k] for k in range(2) for a in g for b in g])
+    x[:, :2] += rng.uniform(-0.01, 0.01, (len(x), 2))
+    q = np.array([tilt_q(a, rng.normal(size=3)) for a in rng.uniform(0, 0.6, len(x))])
+    sb.add_floes(x, R1, R2, q=q, v=rng.normal(scale=speed, size=(len(x), 3)),
+                 w=rng.normal(scale=spin, size=(len(x), 3)))
+    return sb.build()
+
+
+def _tumbling_floes(dt, seed=5):
+    """Floes with random tilts and spins colliding in a walled box, no gravity: rim-rim,
+    rim-face and rim-wall contacts (not near-parallel faces: see the next test)."""
+    rng = np.random.default_rng(seed)
+    sb = builder(dt=dt, eta=0.0, mu_ice=(0.0, 0.0), mu_wall=0.0)
+    L = 0.5
+    for ax in range(3):
+        for sgn in (-1, 1):
+            p = np.zeros(3)
+            p[ax] = sgn * L / 2
+            sb.add_plane(p, -np.sign(p), "wall")
+    g = np.linspace(-0.12, 0.12, 2)
+    x = np.array([[a, b, c] for a in g for b in g for c in g]) + rng.uniform(-0.01, 0.01, (8, 3))
+    q = np.array([tilt_q(a, rng.normal(size=3)) for a in rng.uniform(0.3, 1.2, len(x))])
+    sb.add_floes(x, R1, R2, q=q, v=rng.normal(scale=0.3, size=(8, 3)), w=rng.normal(scale=3, size=(8, 3)))
+    return sb.build()
+
+
+def test_energy_conserved_without_damping_and_friction_to_dt_squared():
+    # eta = 0, mu = 0: E = KE + k delta^2/2 is conserved up to the integrator's error,
+    # which must fall like dt^2 (ratio ~4 for dt/2; at least 3 demanded).
+    errs = []
+    for dt in (1e-3, 5e-4):
+        sim = _tumbling_floes(dt)
+        sim.advance(1, loads=False)
+        E0 = sim.energy().stored
+        worst = 0.0
+        for _ in range(20):
+            sim.advance(int(0.05 / dt), loads=False)
+            worst = max(worst, abs(sim.energy().stored - E0))
+        assert sim.rebuild_count > 3
+        errs.append(worst / E0)
+    assert errs[1] < errs[0] / 3
+    assert errs[0] < 5e-3
+
+
+def test_face_blend_energy_error_is_small_and_bounded():
+    # Near-parallel face contacts use the C1 face blend (SPEC face-to-face rule), which is
+    # not exactly conservative: one undamped bounce of two nearly parallel stacked floes
+    # may change the energy by a fraction of the impact energy that does not vanish with
+    # dt. We bound it: under 1 % per bounce at dt = 1 ms and 0.25 ms.
+    for dt in (1e-3, 2.5e-4):
+        sb = builder(dt=dt, eta=0.0, mu_ice=(0.0, 0.0))
+        sb.add_floes([[0, 0, 0], [0.03, 0.01, 0.0155]], R1, R2, q=[tilt_q(0.002), tilt_q(-0.004)],
+                     v=[[0, 0, 0.1], [0, 0, -0.1]])
+        sim = sb.build()
+        sim.advance(1, loads=False)
+        E0 = sim.energy().stored
+        sim.advance(int(0.1 / dt), loads=False)
+        assert abs(sim.energy().stored - E0) / E0 < 1e-2
+
+
+def _settling_floes(dt, seed=11):
+    """25 tilted floes (up to 0.3 rad) sliding at 0.1 m/s and falling flat onto a bed."""
+    rng = np.random.default_rng(seed)
+    sb = builder(dt=dt, gravity=(0, 0, -9.81), mu_wall=0.35)
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall")
+    g = np.linspace(0, 0.6, 5)
+    tilt = rng.uniform(0, 0.3, 25)
+    x = np.array([[a, b, 0.0] for a in g for b in g])
+    x[:, :2] += rng.uniform(-0.01, 0.01, (25, 2))
+    x[:, 2] = R1 * np.sin(tilt) + R2 + rng.uniform(0.0, 0.005, 25)
+    q = np.array([tilt_q(t, (np.cos(p), np.sin(p), 0)) for t, p in zip(tilt, rng.uniform(0, 6.3, 25))])
+    v = rng.normal(scale=0.1, size=(25, 3))
+    v[:, 2] = 0
+    sb.add_floes(x, R1, R2, q=q, v=v)
+    return sb.build()
+
+
+def test_energy_balance_closes_with_damping_and_friction():
+    # Table 3 law, floes slapping flat onto a dry bed: |dE + D| / (D + max KE) < 0.5 %
+    # at dt = 0.25 ms, and second order in dt (measured: 3.0 % at 1 ms, 0.54 % at 0.5 ms,
+    # 0.11 % at 0.25 ms; floating floes are far gentler, see the water tests).
+    errs = []
+    for dt in (5e-4, 2.5e-4):
+        sim = _settling_floes(dt)
+        sim.advance(int(1.5 / dt), loads=False)
+        e = sim.energy()
+        assert e.dissipated > 0.5 * (e.kinetic_translation + e.kinetic_rotation)
+        assert e.damping > 0 and e.slip > 0
+        errs.append(e.balance_error)
+    assert errs[1] < 5e-3
+    assert errs[1] < errs[0] / 3
+
+
+def test_energy_balance_error_is_second_order_in_dt():
+    # Violent impacts (about 1 m/s onto the bed): the balance error is the integrator's,
+    # and halving dt must cut it by about 4 (at least 3).
+    errs = []
+    for dt in (1e-3, 5e-4):
+        sim = _box_of_floes(dt, eta=5.15, mu=0.35)
+        sim.advance(int(1.0 / dt), loads=False)
+        errs.append(sim.energy().balance_error)
+    assert errs[1] < errs[0] / 3
+    assert errs[1] < 1e-2
+
+
+def test_momentum_conserved_in_floe_collisions():
+    # No gravity, no planes: total linear momentum is exactly conserved (pair forces are
+    # equal and opposite by construction) and angular momentum about the origin to round-off.
+    rng = np.random.default_rng(7)
+    sb = builder(dt=1e-3)
+    g = np.linspace(0, 0.45, 4)
+    x = np.array([[a, b, 0.01 * rng.normal()] for a in g for b in g])
+    q = np.array([tilt_q(a, rng.normal(size=3)) for a in rng.uniform(0, 0.4, len(x))])
+    sb.add_floes(x, R1, R2, q=q, v=rng.normal(scale=0.2, size=(len(x), 3)))
+    sim = sb.build()
+    m = sim.scene.mass[:, None]
+
+    def momenta():
+        st = sim.state()
+        xs = st["x"] - sim.dt[None] * st["v"]
+        v = st["v"] - 0.5 * sim.dt[None] * sim.body_a.to_numpy()
+        w = st["w"] - 0.5 * sim.dt[None] * sim.body_alpha.to_numpy()
+        spin = sum(_rotate_vec(q_, I_ * w_) for q_, I_, w_ in zip(st["q"], sim.scene.inertia, w))
+        return (m * st["v"]).sum(0), (np.cross(xs, m * v)).sum(0) + spin
+    sim.advance(1, loads=False)
+    p0, L0 = momenta()
+    sim.advance(600, loads=False)
+    p1, L1 = momenta()
+    assert sim.contact_count() >= 0
+    assert np.abs(p1 - p0).max() < 1e-13
+    assert np.abs(L1 - L0).max() < 1e-4 * np.abs(L0).max()
+
+
+def test_static_loads_equal_weight_at_rest():
+    # A floe resting on the bed: the bed's load is -m g (downward) and the moment about the
+    # plane point is r x F.
+    sb = builder(dt=1e-3, gravity=(0, 0, -9.81), mu_wall=0.3)
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
+    sb.add_floes([[0.2, 0.1, R2]], R1, R2)
+    sim = sb.build()
+    loads = sim.advance(3000)
+    m = sim.scene.mass[0]
+    f = loads[-200:, 0].mean(0)
+    assert f[:3] == pytest.approx([0, 0, -9.81 * m], abs=1e-6)
+    assert f[3:] == pytest.approx(np.cross([0.2, 0.1, 0.0], [0, 0, -9.81 * m]), abs=1e-5)
+    assert sim.static_names() == ["bed"]
+
+
+def test_plane_can_be_switched_off():
+    sb = builder(dt=1e-3, gravity=(0, 0, -9.81))
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="barrier")
+    sb.add_floes([[0, 0, R2]], R1, R2)
+    sim = sb.build()
+    sim.advance(200, loads=False)
+    z_rest = sim.state()["x"][0, 2]
+    sim.set_plane_active("barrier", False)
+    sim.advance(200, loads=False)
+    assert sim.state()["x"][0, 2] < z_rest - 0.1
+    with pytest.raises(tb.SceneError, match="plane"):
+        sim.set_plane_active("nope", True)
+
+
+def test_same_inputs_same_results():
+    runs = []
+    for _ in range(2):
+        sim = _box_of_floes(1e-3, eta=5.15, mu=0.35)
+        sim.advance(400)
+        st = sim.state()
+        runs.append((st["x"].tobytes(), st["q"].tobytes(), sim.energy().balance_error))
+    assert runs[0] == runs[1]
+
+
+def test_contact_overflow_stops_with_a_clear_message():
+    sb = builder(dt=1e-3, max_neighbours=2)
+    sb.add_floes([[0.02 * k, 0, 0] for k in range(6)], R1, R2)   # overlapping row
+    with pytest.raises(tb.ContactOverflowError, match="max_neighbours"):
+        sb.build()
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(R1=-0.1), "floes.R1"), (dict(R2=0.0), "floes.R2"), (dict(x=np.zeros((2, 2))), "floes.x"),
+    (dict(x=np.full((1, 3), np.nan)), "floes.x"), (dict(material="steel"), "material")])
+def test_bad_floes_are_rejected_with_the_field_named(kw, field):
+    sb = builder()
+    args = dict(x=np.zeros((1, 3)), R1=R1, R2=R2, material="ice") | kw
+    with pytest.raises(tb.SceneError) as err:
+        sb.add_floes(**args)
+    assert field in str(err.value)
+
+
+def test_dt_above_stability_limit_is_rejected():
+    sb = builder(dt=0.02)
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    with pytest.raises(tb.SceneError, match="numerics.dt"):
+        sb.freeze()
+    # the limit is 2 sqrt(m_eff / k_n) with m_eff of a force at the rim: 9.7 ms (SPEC)
+    s = builder().add_floes
+    assert tb.stability_limit([0.2029], [R1], [[2.416e-4] * 3], 2000.0) == pytest.approx(9.7e-3, rel=0.01)
+
+
+def test_missing_friction_is_reported():
+    sb = tb.SceneBuilder()
+    sb.add_material("ice", 920.0)
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    with pytest.raises(tb.SceneError, match=r"friction\[ice,ice\]"):
+        sb.freeze()
