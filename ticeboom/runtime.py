@@ -10,7 +10,7 @@ _state = {"arch": None}
 
 
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
-    """Initialise Taichi once (f64). arch: cpu (default), cuda, vulkan, metal,
+    """Initialise Taichi once (f64, fast_math off). arch: cpu (default), cuda, vulkan, metal,
     gpu; threads: CPU threads (default: all). Returns the arch in use.
     A second call with the same arguments is a no-op."""
     if arch not in _ARCHS:
@@ -18,7 +18,8 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
     if _state["arch"] is not None:
         return _state["arch"]
     kw = dict(arch=getattr(ti, _ARCHS[arch]), default_fp=ti.f64, default_ip=ti.i32,
-              random_seed=seed, debug=debug, log_level=ti.WARN)
+              random_seed=seed, debug=debug, log_level=ti.WARN,
+              fast_math=False)   # IEEE arithmetic: reproducible, no reassociation
     if threads:
         kw["cpu_max_num_threads"] = int(threads)
     ti.init(**kw)

@@ -12,6 +12,7 @@ import taichi as ti
 
 from . import contact_law as law
 from . import geometry as geo
+from . import neighbours
 from . import quaternion as quat
 
 vec3 = ti.math.vec3
@@ -115,18 +116,26 @@ def body_contacts(s: ti.template(), i, rec):
     for k in range(s.pair_count[i]):
         j = s.pair_j[i, k]
         xj = s.body_x[j]
-        nj = quat.rotate(s.body_q[j], EZ)
-        vj, wj = predicted_motion(s, j)
-        mj = s.body_material[j]
-        pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(ki, xi, ni, R1i, s.body_kind[j], xj, nj,
-                                                 s.body_R1[j], tol, s.has_segment_bodies)
         ft_old = s.pair_ft[i, k]
-        n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(), face, pc, sn, gap_c, tau)
-        touching, f, delta, ft, p_damp, slip = resolve(
-            s, n, delta, cp, xi, vi, wi, xj, vj, wj,
-            ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
-        if touching == 0:
-            slip = ft_old.norm_sqr() / (2.0 * kt)        # stored spring energy released
+        f = vec3(0.0)
+        ft = vec3(0.0)
+        cp = xi
+        delta = 0.0
+        p_damp = 0.0
+        slip = ft_old.norm_sqr() / (2.0 * kt)        # released if the pair is apart
+        if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
+            nj = quat.rotate(s.body_q[j], EZ)
+            vj, wj = predicted_motion(s, j)
+            mj = s.body_material[j]
+            pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
+                ki, xi, ni, R1i, s.body_kind[j], xj, nj, s.body_R1[j], tol, s.has_segment_bodies)
+            n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(),
+                                         face, pc, sn, gap_c, tau)
+            touching, f, delta, ft, p_damp, slip2 = resolve(
+                s, n, delta, cp, xi, vi, wi, xj, vj, wj,
+                ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
+            if touching == 1:
+                slip = slip2
         s.pair_force[i, k] = f
         s.pair_arm_a[i, k] = cp - xi
         s.pair_arm_b[i, k] = cp - xj

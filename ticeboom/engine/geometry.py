@@ -86,17 +86,18 @@ def _rim_eval(c, u, v, R, th, cb, nb, Rb):
 
 @ti.func
 def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
-    """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi): false position (Illinois)
-    alternating with bisection, so the bracket at least halves every two steps."""
+    """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi): false position (Illinois),
+    with a bisection whenever two steps have not halved the bracket."""
     th = 0.5 * (lo + hi)
     side = 0
+    width = hi - lo
     for it in range(ROOT_ITERS):
-        if it % 2 == 0:
-            th = (lo * dhi - hi * dlo) / (dhi - dlo)
-        else:
+        if it % 2 == 1 and hi - lo > 0.5 * width:
             th = 0.5 * (lo + hi)
-        if hi - lo < 1e-13:
-            break
+        else:
+            th = (lo * dhi - hi * dlo) / (dhi - dlo)
+        if it % 2 == 1:
+            width = hi - lo
         g, d = _rim_eval(c, u, v, R, th, cb, nb, Rb)
         if d > 0.0:
             hi = th
@@ -112,46 +113,92 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
             side = -1
         else:
             break
+        if hi - lo < 1e-13 or ti.abs(d) < 1e-24:
+            break
     return th
+
+
+@ti.func
+def rim_over_face(c, n, R, cb, nb, Rb):
+    """Closed form: the rim point of disk (c, n, R) nearest the plane of disk B.
+    If it lies on its own side of B's plane and projects inside B, it is the
+    minimiser of the distance from the rim to B (dist to B >= dist to B's
+    plane everywhere, with equality there). Returns (valid, p, q, g)."""
+    s0 = (c - cb).dot(nb)
+    t = nb - nb.dot(n) * n
+    t = t - t.dot(n) * n          # second pass: t exactly in the plane when nearly parallel
+    tl = t.norm()
+    valid = 0
+    p = c
+    q = c
+    g = 1e300
+    if tl * R < ti.abs(s0):
+        sgn = 1.0
+        if s0 < 0.0:
+            sgn = -1.0
+        if tl > 1e-12:
+            p = c - (sgn * R / tl) * t
+        else:
+            # parallel planes: every rim point is as near; take the one towards cb
+            off = cb - c
+            off = off - off.dot(n) * n
+            ol = off.norm()
+            if ol > 1e-12 * R:
+                p = c + (R / ol) * off
+            else:
+                u, v = perpendicular_basis(n)
+                p = c + R * u
+        q = p - (p - cb).dot(nb) * nb
+        if (q - cb).norm() <= Rb:
+            valid = 1
+            g = (p - q).norm_sqr()
+    return valid, p, q, g
 
 
 @ti.func
 def rim_vs_disk(c, n, R, cb, nb, Rb):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb).
-    The rim is sampled at RIM_SAMPLES angles; every interval where the slope
-    turns from negative to non-negative holds a local minimum and is refined.
+    Closed form when the rim's nearest point lies over B's face; otherwise the
+    rim is sampled at RIM_SAMPLES angles (rotation recurrence, no trig) and
+    every interval where the slope turns from negative to non-negative holds
+    a local minimum and is refined.
     Returns (point on the rim, closest point on the other disk, squared distance)."""
-    u, v = perpendicular_basis(n)
-    h = 2.0 * math.pi / RIM_SAMPLES
-    best_th = 0.0
-    best_g = 1e300
-    g0, d0 = _rim_eval(c, u, v, R, 0.0, cb, nb, Rb)
-    g_prev = g0
-    d_prev = d0
-    if g0 < best_g:
-        best_g = g0
-    for k in range(1, RIM_SAMPLES + 1):
-        th = h * k
-        g, d = _rim_eval(c, u, v, R, th, cb, nb, Rb)
-        if k == RIM_SAMPLES:
-            g = g0
-            d = d0
-        if g < best_g:
-            best_g = g
-            best_th = th
-        if d_prev < 0.0 and d >= 0.0:
-            t_ref = th
-            if d > 0.0:
-                t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, d, cb, nb, Rb)
-            gr, dr = _rim_eval(c, u, v, R, t_ref, cb, nb, Rb)
-            if gr < best_g:
-                best_g = gr
-                best_th = t_ref
-        g_prev = g
-        d_prev = d
-    p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)
-    q, e = point_disk(p, cb, nb, Rb)
-    return p, q, (p - q).norm_sqr()
+    valid, p, q, g = rim_over_face(c, n, R, cb, nb, Rb)
+    if valid == 0:
+        u, v = perpendicular_basis(n)
+        h = 2.0 * math.pi / RIM_SAMPLES
+        ch = ti.cos(h)
+        sh = ti.sin(h)
+        best_th = 0.0
+        best_g = 1e300
+        ct = 1.0
+        st = 0.0
+        g_prev = 0.0
+        d_prev = 1.0
+        for k in range(RIM_SAMPLES + 1):
+            pk = c + R * (ct * u + st * v)
+            qk, e = point_disk(pk, cb, nb, Rb)
+            gk = (pk - qk).norm_sqr()
+            dk = 2.0 * (pk - qk).dot(R * (-st * u + ct * v))
+            th = h * k
+            if gk < best_g:
+                best_g = gk
+                best_th = th
+            if k > 0 and d_prev < 0.0 and dk >= 0.0:
+                t_ref = th
+                if dk > 0.0:
+                    t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+                gr, dr = _rim_eval(c, u, v, R, t_ref, cb, nb, Rb)
+                if gr < best_g:
+                    best_g = gr
+                    best_th = t_ref
+            g_prev = gk
+            d_prev = dk
+            ct, st = ct * ch - st * sh, st * ch + ct * sh
+        p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)
+        q, e = point_disk(p, cb, nb, Rb)
+        g = (p - q).norm_sqr()
+    return p, q, g
 
 
 @ti.func

@@ -71,7 +71,7 @@ def save_old_lists(s: ti.template(), i):
 
 
 @ti.func
-def may_touch(s: ti.template(), i, j, skin):
+def may_touch(s: ti.template(), i, j, skin) -> ti.i32:
     """Could bodies i and j touch before the next rebuild? Bounding spheres,
     then for two disks the slab test |(xj - xi).ni| <= R2i + R1j |ni x nj| + R2j + skin."""
     xi = s.body_x[i]
