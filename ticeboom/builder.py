@@ -53,6 +53,27 @@ class Numerics:
     load_chunk: int = 1000
 
 
+@dataclass(frozen=True)
+class WaterParams:
+    """Water (SPEC "Water"). Surface at z = 0, water below.
+
+    cd: drag coefficient Cd [-]; vw: water speed V_w [m/s] along +x;
+    width: channel width w [m] (section area w dx of Eq. 4); x_range:
+    (x0, x1) [m] covered by drag sections; dx: section length [m];
+    rho: water density [kg/m^3]; area: "section" (paper: w dx) or
+    "covered" (sum of the visible floes' planar areas, capped at w dx);
+    buoyancy: apply buoyancy from look-up tables.
+    """
+    cd: float
+    vw: float
+    width: float
+    x_range: tuple
+    dx: float = 1.0
+    rho: float = 1000.0
+    area: str = "section"
+    buoyancy: bool = True
+
+
 @dataclass
 class SceneData:
     """Frozen, validated scene: what never changes plus the initial state."""
@@ -86,6 +107,7 @@ class SceneData:
     numerics: Numerics
     domain_lo: np.ndarray
     domain_hi: np.ndarray
+    water: WaterParams | None = None
 
     @property
     def n_bodies(self) -> int:
@@ -138,6 +160,7 @@ class SceneBuilder:
         self._segs: list[tuple] = []
         self._planes: list[tuple] = []
         self._domain = None
+        self._water = None
 
     # -- materials -----------------------------------------------------
     def add_material(self, name: str, density: float | None = None) -> int:
@@ -255,6 +278,25 @@ class SceneBuilder:
         self._planes.append((np.asarray(point, float), nrm / np.linalg.norm(nrm), self._mat(material), bool(active), name))
         return name
 
+    def set_water(self, cd: float, vw: float, width: float, x_range, dx: float = 1.0, rho: float = 1000.0,
+                  area: str = "section", buoyancy: bool = True) -> WaterParams:
+        """Add water: buoyancy, the streamwise drag of Eq. 4 over sections of
+        length dx in x_range, and the drags of Eq. 5 (see WaterParams)."""
+        for nm, val, ok, allowed in (
+                ("water.cd", cd, cd >= 0, ">= 0"), ("water.width", width, width > 0, "> 0 m"),
+                ("water.dx", dx, dx > 0, "> 0 m"), ("water.rho", rho, rho > 0, "> 0 kg/m^3"),
+                ("water.vw", vw, np.isfinite(vw), "a finite speed in m/s")):
+            if not (np.isfinite(val) and ok):
+                raise SceneError(nm, val, allowed)
+        x0, x1 = (float(v) for v in x_range)
+        if not x1 > x0:
+            raise SceneError("water.x_range", (x0, x1), "x1 > x0")
+        if area not in ("section", "covered"):
+            raise SceneError("water.area", area, "'section' or 'covered'")
+        self._water = WaterParams(float(cd), float(vw), float(width), (x0, x1), float(dx), float(rho), area,
+                                  bool(buoyancy))
+        return self._water
+
     def set_domain(self, lo, hi):
         """Box covered by the broad-phase grid [m]. Bodies outside still work
         (clamped to edge cells) but cost more. Default: the bodies' box + 10 %."""
@@ -318,7 +360,8 @@ class SceneBuilder:
             plane_active=np.array([p[3] for p in P], np.int32),
             static_names=[p[4] for p in P] + [s[4] for s in S],
             material_names=names, mu_flat=mu_f, mu_edge=mu_e, gravity=self.gravity,
-            contact=con, numerics=num, domain_lo=np.asarray(dlo, float), domain_hi=np.asarray(dhi, float))
+            contact=con, numerics=num, domain_lo=np.asarray(dlo, float), domain_hi=np.asarray(dhi, float),
+            water=self._water)
 
     def build(self):
         """Validate, allocate the device fields and return a Simulation."""

@@ -14,6 +14,7 @@ from . import contact_law as law
 from . import geometry as geo
 from . import neighbours
 from . import quaternion as quat
+from . import water
 
 vec3 = ti.math.vec3
 EZ = vec3(0.0, 0.0, 1.0)
@@ -98,8 +99,9 @@ def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f
 
 
 @ti.func
-def body_contacts(s: ti.template(), i, rec):
-    """All contact forces of body i for this step (stage 1)."""
+def body_contacts(s: ti.template(), i, rec, parity):
+    """All forces on body i for this step except gravity (stage 1): contacts,
+    then water."""
     dt = s.dt[None]
     kt = s.kt[None]
     tol = s.par_tol[None]
@@ -212,6 +214,13 @@ def body_contacts(s: ti.template(), i, rec):
             s.plane_delta[i, p] = delta
             e_damp += p_damp * dt
             e_slip += slip
+    if ti.static(s.has_water):
+        fb, tb, fd, td = water.drag_and_buoyancy(s, i, xi, ni, vi, wi, parity)
+        fs += fb + fd
+        ts += tb + td
+        pw = (fd.dot(vi) + td.dot(wi)) * dt                # signed work of the drag
+        s.body_e_drag[i] += pw
+        s.body_e_drag_abs[i] += ti.abs(pw)
     s.body_f_static[i] = fs
     s.body_t_static[i] = ts
     s.body_e_damp[i] += e_damp

@@ -32,24 +32,29 @@ class EnergyReport:
     """Energy terms at the time of the last force evaluation [J].
 
     kinetic_translation, kinetic_rotation, potential (gravity, -m g.x),
-    elastic_normal (k_n delta^2/2), elastic_tangential (|F_t|^2/(2 k_t)):
-    stored terms. damping, slip: cumulative dissipation (>= 0) since the
-    start. balance_error: |E(t) - E(0) + D(t)| / (D(t) + max KE seen), where
-    E is the stored total and D the dissipation (SPEC "Energy balance").
+    buoyancy (hydrostatic, -rho_w g int_sub z dV), elastic_normal
+    (k_n delta^2/2), elastic_tangential (|F_t|^2/(2 k_t)): stored terms.
+    damping, slip: cumulative dissipation (>= 0); drag_work: cumulative
+    signed work of the water drag on the ice (drag both drives and brakes).
+    balance_error: |E(t) - E(0) + D(t) - W(t)| / (D(t) + |W|(t) + max KE),
+    E the stored total, D the dissipation, W the drag work and |W| the
+    sum of its absolute increments (SPEC "Energy balance").
     """
     time: float
     kinetic_translation: float
     kinetic_rotation: float
     potential: float
+    buoyancy: float
     elastic_normal: float
     elastic_tangential: float
     damping: float
     slip: float
+    drag_work: float
     balance_error: float
 
     @property
     def stored(self) -> float:
-        return (self.kinetic_translation + self.kinetic_rotation + self.potential
+        return (self.kinetic_translation + self.kinetic_rotation + self.potential + self.buoyancy
                 + self.elastic_normal + self.elastic_tangential)
 
     @property
@@ -75,6 +80,12 @@ class Simulation:
         self.exponential = num.rotation == RotationScheme.EXPONENTIAL
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
         self.chunk = int(num.load_chunk)
+        w = scene.water
+        self.has_water = w is not None
+        self.has_buoyancy = bool(w is not None and w.buoyancy)
+        self.covered_area = bool(w is not None and w.area == "covered")
+        self.n_sections = max(1, int(np.ceil((w.x_range[1] - w.x_range[0]) / w.dx))) if w else 1
+        self._tables = self._buoyancy_tables() if self.has_buoyancy else []
         self.step_count = 0
         self.time = 0.0
         self._E0 = None
@@ -87,6 +98,16 @@ class Simulation:
         self._rebuild()
 
     # ---------------------------------------------------------------- fields
+    def _buoyancy_tables(self):
+        """One table per distinct disk shape (R1, R2), built once per process."""
+        from ..buoyancy_tables import get_table
+        sc = self.scene
+        shapes, self._body_shape = {}, np.full(self.n, -1, np.int32)
+        for i in np.flatnonzero(sc.kind == 0):
+            key = (round(float(sc.R1[i]), 12), round(float(sc.R2[i]), 12))
+            self._body_shape[i] = shapes.setdefault(key, len(shapes))
+        return [get_table(*k) for k in shapes]
+
     def _grid(self, scene):
         rho = scene.R1 + scene.R2
         self.cell = float(2 * rho.max() + scene.numerics.skin)
@@ -169,6 +190,27 @@ class Simulation:
         self.cell_start = ti.field(i32, shape=self.n_cells + 1)
         self.cell_items = ti.field(i32, shape=n)
         self.body_cell = ti.field(i32, shape=n)
+        # water: parameters, drag sections (double-buffered sums), buoyancy tables
+        for name in ("rho_w", "cd", "vw", "sec_x0", "sec_dx", "sec_width"):
+            setattr(self, name, ti.field(f64, shape=()))
+        ns = self.n_sections
+        self.sec_cnt = ti.field(i32, shape=(2, ns))
+        self.sec_vis = ti.field(i32, shape=(2, ns))
+        self.sec_vx = ti.field(i64, shape=(2, ns))
+        self.sec_area = ti.field(i64, shape=(2, ns))
+        self.body_sec = ti.field(i32, shape=n)
+        self.body_vis = ti.field(i32, shape=n)
+        self.body_shape = ti.field(i32, shape=n)
+        self.body_volume = ti.field(f64, shape=n)
+        self.body_e_buoy = ti.field(f64, shape=n)
+        self.body_e_drag = ti.field(f64, shape=n)
+        self.body_e_drag_abs = ti.field(f64, shape=n)
+        nt = max(len(self._tables), 1)
+        nd_ = max([t.volume.shape[0] for t in self._tables] or [2])
+        nn_ = max([t.volume.shape[1] for t in self._tables] or [2])
+        self.tab = ti.field(f64, shape=(nt, nd_, nn_, 3))
+        self.tab_zc0, self.tab_dzc, self.tab_dtilt = (ti.field(f64, shape=nt) for _ in range(3))
+        self.tab_nd, self.tab_nt = ti.field(i32, shape=nt), ti.field(i32, shape=nt)
         # static-body loads, one row per buffered step, fixed point
         self.load_hist = ti.field(i64, shape=(self.chunk, max(self.n_static, 1), 6))
 
@@ -205,6 +247,32 @@ class Simulation:
             self.plane_active.from_numpy(sc.plane_active)
         self.col_start.from_numpy(self._col_start)
         self.col_items.from_numpy(self._col_items)
+        w = sc.water
+        if w is not None:
+            self.rho_w[None] = w.rho
+            self.cd[None] = w.cd
+            self.vw[None] = w.vw
+            self.sec_x0[None] = w.x_range[0]
+            self.sec_dx[None] = w.dx
+            self.sec_width[None] = w.width
+        self.body_sec.fill(-1)
+        from ..shapes import capsule_mass_properties, disk_volume
+        vol = np.array([disk_volume(a, b) if k == 0 else capsule_mass_properties(a, b, 1.0).volume
+                        for k, a, b in zip(sc.kind, sc.R1, sc.R2)])
+        self.body_volume.from_numpy(vol)
+        if self._tables:
+            self.body_shape.from_numpy(self._body_shape)
+            T = np.zeros(self.tab.shape)
+            for k, t in enumerate(self._tables):
+                T[k, :t.volume.shape[0], :t.volume.shape[1]] = np.stack([t.volume, t.b_t, t.b_n], -1)
+                self.tab_zc0[k] = t.zc[0]
+                self.tab_dzc[k] = t.zc[1] - t.zc[0]
+                self.tab_dtilt[k] = t.tilt[1] - t.tilt[0]
+                self.tab_nd[k] = t.volume.shape[0]
+                self.tab_nt[k] = t.volume.shape[1]
+            self.tab.from_numpy(T)
+        else:
+            self.body_shape.fill(-1)
         self.body_x.from_numpy(sc.x)
         self.body_v.from_numpy(sc.v)
         self.body_q.from_numpy(sc.q)
@@ -212,10 +280,17 @@ class Simulation:
 
     # ---------------------------------------------------------------- kernels
     @ti.kernel
-    def _step_kernel(self, rec: ti.i32) -> ti.i32:
+    def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
         self.status[None] = 0
+        if ti.static(self.has_water):
+            ti.loop_config(serialize=True)
+            for k in range(self.n_sections):          # this step's section sums start empty
+                self.sec_cnt[parity, k] = 0
+                self.sec_vis[parity, k] = 0
+                self.sec_vx[parity, k] = 0
+                self.sec_area[parity, k] = 0
         for i in range(self.n):
-            contacts.body_contacts(self, i, rec)      # stage 1: contact forces
+            contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, water
         for i in range(self.n):
             motion.move_body(self, i)                 # stage 2: integrate
         return self.status[None]
@@ -278,7 +353,7 @@ class Simulation:
             m = min(self.chunk, steps - done)
             self._clear_loads()
             for r in range(m):
-                st = self._step_kernel(r)
+                st = self._step_kernel(r, self.step_count % 2)
                 self.step_count += 1
                 self.time += self.dt[None]
                 if self.step_count == 1:
@@ -305,6 +380,20 @@ class Simulation:
         if name not in names:
             raise SceneError("plane", name, f"one of {names}")
         self.plane_active[names.index(name)] = int(bool(active))
+
+    def set_water(self, cd: float | None = None, vw: float | None = None):
+        """Change the drag coefficient Cd [-] and water speed V_w [m/s] during
+        a run (the paper's two phases)."""
+        if not self.has_water:
+            raise SceneError("water", None, "the scene has no water (SceneBuilder.set_water)")
+        if cd is not None:
+            if not (np.isfinite(cd) and cd >= 0):
+                raise SceneError("water.cd", cd, ">= 0")
+            self.cd[None] = cd
+        if vw is not None:
+            if not np.isfinite(vw):
+                raise SceneError("water.vw", vw, "a finite speed in m/s")
+            self.vw[None] = vw
 
     def set_dt(self, dt: float):
         if not dt > 0:
@@ -346,8 +435,11 @@ class Simulation:
             potential=float(-np.sum(m * (x @ s.gravity))),
             elastic_normal=float(0.5 * kn * d2),
             elastic_tangential=float(ft2 / (2 * kt)),
+            buoyancy=float(np.sum(self.body_e_buoy.to_numpy())),
             damping=float(np.sum(self.body_e_damp.to_numpy())),
-            slip=float(np.sum(self.body_e_slip.to_numpy())))
+            slip=float(np.sum(self.body_e_slip.to_numpy())),
+            drag_work=float(np.sum(self.body_e_drag.to_numpy())),
+            drag_work_abs=float(np.sum(self.body_e_drag_abs.to_numpy())))
 
     def energy(self) -> EnergyReport:
         """Energy terms and the balance error (see EnergyReport)."""
@@ -356,17 +448,20 @@ class Simulation:
             e = dict(kinetic_translation=float(0.5 * np.sum(self.scene.mass * np.sum(self.scene.v ** 2, 1))),
                      kinetic_rotation=0.0, potential=float(-np.sum(self.scene.mass * (self.scene.x @ self.scene.gravity))),
                      elastic_normal=0.0, elastic_tangential=0.0, damping=0.0, slip=0.0)
-            return EnergyReport(time=0.0, balance_error=0.0, **e)
+            return EnergyReport(time=0.0, balance_error=0.0, buoyancy=0.0, drag_work=0.0, **e)
         e = self._energy_terms()
         stored = lambda d: sum(d[k] for k in ("kinetic_translation", "kinetic_rotation", "potential",  # noqa: E731
-                                             "elastic_normal", "elastic_tangential"))
+                                             "buoyancy", "elastic_normal", "elastic_tangential"))
         e0 = self._E0
         diss = e["damping"] + e["slip"] - e0["damping"] - e0["slip"]
+        work = e["drag_work"] - e0["drag_work"]
+        work_abs = e["drag_work_abs"] - e0["drag_work_abs"]
         self._ke_max = max(self._ke_max, e["kinetic_translation"] + e["kinetic_rotation"],
                            e0["kinetic_translation"] + e0["kinetic_rotation"])
-        resid = stored(e) - stored(e0) + diss
-        scale = diss + self._ke_max
+        resid = stored(e) - stored(e0) + diss - work
+        scale = diss + work_abs + self._ke_max
         err = abs(resid) / scale if scale > 0 else 0.0
+        del e["drag_work_abs"]
         return EnergyReport(time=self.time - self.dt[None], balance_error=err, **e)
 
 

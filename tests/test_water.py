@@ -1,0 +1,151 @@
+"""Water: buoyancy tables in the engine, Eq. 4 section drag with the visibility
+rule, Eq. 5 drag, and the full energy balance."""
+import numpy as np
+import pytest
+
+import ticeboom as tb
+from physics_helpers import R1, R2, tilt_q
+from ticeboom.buoyancy_tables import draft_flat
+from ticeboom.materials import add_paper_materials
+from ticeboom.shapes import disk_mass_properties
+
+M = disk_mass_properties(R1, R2, 920.0).mass
+ZC = draft_flat(R1, R2, 920.0, 1000.0)        # -6.19 mm: centre height of a floating flat floe
+
+
+def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95):
+    sb = tb.SceneBuilder(numerics=tb.Numerics(dt=dt))
+    add_paper_materials(sb)
+    sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area)
+    return sb
+
+
+def test_floe_settles_at_the_draft_of_archimedes():
+    # rho_w V_sub = rho_i V: centre at -6.19 mm (draft 13.69 mm). Released flat at the
+    # surface with a strong drag (Cd = 1) so that it settles in a few seconds.
+    assert ZC == pytest.approx(-0.00619, abs=1e-5)
+    # Quadratic drag damps slowly at small speeds (amplitude ~ 1/t), so the test takes the
+    # mean height over the last 2 s and demands that the 6 mm release offset has decayed.
+    sb = water_builder(cd=1.0)
+    sb.add_floes([[0.5, 0.5, 0.0]], R1, R2)
+    sim = sb.build()
+    sim.advance(6000, loads=False)
+    z = []
+    for _ in range(200):
+        sim.advance(10, loads=False)
+        z.append(sim.state()["x"][0, 2])
+    z = np.array(z)
+    assert z.mean() == pytest.approx(ZC, abs=5e-5)
+    assert z.max() - z.min() < 1.5e-3
+    assert sim.energy().balance_error < 5e-3
+
+
+def test_tilted_floe_rights_itself():
+    sb = water_builder(cd=1.0)
+    sb.add_floes([[0.5, 0.5, ZC]], R1, R2, q=[tilt_q(0.4, (1, 1, 0))])
+    sim = sb.build()
+    sim.advance(8000, loads=False)
+    st = sim.state()
+    assert st["normal"][0, 2] > np.cos(np.radians(1.0))
+    assert st["x"][0, 2] == pytest.approx(ZC, abs=1e-3)
+
+
+@pytest.mark.parametrize("area", ["section", "covered"])
+def test_floe_accelerates_to_the_water_speed_as_eq4(area):
+    # One visible floe in its section: m dv/dt = 1/2 A Cd rho_w (Vw - v)^2 (Eq. 4) with
+    # A = w dx (paper) or the floe's planar area (covered), so u = Vw - v obeys
+    # u(t) = u0 / (1 + k u0 t), k = A Cd rho_w / (2 m).
+    cd, vw = 0.05, 0.15
+    sb = water_builder(cd=cd, vw=vw, area=area, dt=2.5e-4, x_range=(-5, 5))
+    sb.add_floes([[0.0, 0.5, ZC]], R1, R2)
+    sim = sb.build()
+    A = 1.95 * 1.0 if area == "section" else np.pi * (R1 + R2) ** 2
+    k = A * cd * 1000.0 / (2 * M)
+    tau = 1 / (k * vw)
+    for t in (0.5 * tau, 2 * tau, 6 * tau):
+        sim.advance(int(round(t / 2.5e-4)) - sim.step_count, loads=False)
+        u = vw - sim.state()["v"][0, 0]
+        assert u == pytest.approx(vw / (1 + k * vw * sim.time), rel=0.02, abs=2e-4)
+
+
+def test_cross_stream_motion_decays_as_eq5():
+    # Still water: m dv/dt = -1/2 A Cd rho_w f v|v|, A = pi (R1 + R2)^2, f = V_sub/V = 0.92
+    # (floating), so v(t) = v0 / (1 + k v0 t), k = A Cd rho_w f / (2 m).
+    cd, v0 = 0.5, 0.1
+    sb = water_builder(cd=cd, x_range=(5, 6))      # no section under the floe: no Eq. 4 drag
+    sb.add_floes([[0.0, 0.5, ZC]], R1, R2, v=[[0, v0, 0]])
+    sim = sb.build()
+    k = np.pi * (R1 + R2) ** 2 * cd * 1000.0 * 0.92 / (2 * M)
+    sim.advance(2000, loads=False)
+    assert sim.state()["v"][0, 1] == pytest.approx(v0 / (1 + k * v0 * sim.time), rel=0.01)
+
+
+def test_visibility_rule_and_section_total():
+    # A floe resting on another is not visible from the bed and gets no Eq. 4 drag;
+    # the drag of a section is shared by its visible floes and sums to Eq. 4
+    # (mean ice velocity 0 at the start: D = 1/2 w dx Cd rho_w Vw^2) whatever their number.
+    cd, vw = 0.05, 0.15
+    D = 0.5 * 1.95 * 1.0 * cd * 1000.0 * vw**2
+    for n_free in (1, 4, 9):
+        sb = water_builder(cd=cd, vw=vw, x_range=(0.0, 1.0))
+        x = [[0.5, 0.5, ZC], [0.52, 0.5, ZC + 2 * R2 + 1e-4]]          # a stacked pair
+        x += [[0.1 + 0.16 * (k % 5), 1.0 + 0.16 * (k // 5), ZC] for k in range(n_free - 1)]
+        sb.add_floes(x, R1, R2)
+        sim = sb.build()
+        sim.advance(2, loads=False)
+        vis = sim.body_vis.to_numpy()
+        assert vis[0] == 1 and vis[1] == 0 and vis[2:].all()
+        fx = sim.body_f_static.to_numpy()[:, 0] - sim.pair_force.to_numpy()[:, :, 0].sum(1)
+        fx[1] += sim.pair_force.to_numpy()[0, 0, 0]                    # reaction on the upper floe
+        assert fx[1] == pytest.approx(0.0, abs=1e-12)
+        # the section mean velocity after one step is tiny, so the drag is D within 1e-3
+        assert fx.sum() == pytest.approx(D, rel=1e-3)
+        assert np.allclose(fx[vis == 1], fx[0])
+
+
+def test_cd_and_vw_change_during_a_run():
+    sb = water_builder(cd=0.05, vw=0.15)
+    sb.add_floes([[0.0, 0.5, ZC]], R1, R2)
+    sim = sb.build()
+    sim.advance(2, loads=False)
+    f1 = sim.body_f_static.to_numpy()[0, 0]
+    sim.set_water(cd=0.1, vw=0.3)
+    sim.advance(1, loads=False)
+    f2 = sim.body_f_static.to_numpy()[0, 0]
+    assert f2 / f1 == pytest.approx(2 * 4, rel=0.02)
+    with pytest.raises(tb.SceneError, match="water.cd"):
+        sim.set_water(cd=-1)
+
+
+def drifting_jam(n=40, seed=2, dt=1e-3):
+    """n floes on a 0.15 m/s current in a 0.8 m wide walled channel, piling up against
+    a barrier plane at x = 2 m."""
+    rng = np.random.default_rng(seed)
+    sb = water_builder(cd=0.05, vw=0.15, x_range=(-0.5, 2.5), width=0.8, dt=dt)
+    sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
+    sb.add_plane((0, 0.8, 0), (0, -1, 0), "wall", name="wall_right")
+    sb.add_plane((2.0, 0, 0), (-1, 0, 0), "barrier", name="barrier")
+    sb.add_plane((0, 0, -0.18), (0, 0, 1), "bed", name="bed")
+    cols = 4
+    x = np.array([[0.1 + 0.16 * (k // cols), 0.1 + 0.19 * (k % cols), ZC] for k in range(n)])
+    x[:, :2] += rng.uniform(-0.01, 0.01, (n, 2))
+    sb.add_floes(x, R1, R2, v=np.c_[rng.uniform(0.05, 0.15, n), rng.normal(scale=0.02, size=(n, 2))])
+    sb.set_domain((-0.5, -0.2, -0.3), (2.5, 1.0, 0.3))
+    return sb.build()
+
+
+def test_floating_drifting_colliding_group_closes_the_energy_balance():
+    # Drag drives the floes into the barrier; the balance includes the buoyancy potential
+    # and the signed drag work: error under 0.5 % at the paper's dt = 1 ms.
+    sim = drifting_jam()
+    loads = sim.advance(12000)
+    e = sim.energy()
+    st = sim.state()
+    assert e.drag_work > 0 and e.dissipated > 0
+    assert e.balance_error < 5e-3
+    # the floes reached the barrier and press on it; at rest the barrier load balances
+    # the drag (walls carry the rest)
+    b = sim.static_names().index("barrier")
+    assert st["x"][:, 0].max() > 2.0 - 0.08
+    assert loads[-500:, b, 0].mean() > 0.01
+    assert np.all(st["x"][:, 2] < 0.05)          # all still floating
