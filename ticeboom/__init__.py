@@ -1,5 +1,9 @@
 """ticeboom: a 3-D discrete element model of river ice booms
 (Hopkins & Tuthill 2002) on Taichi."""
+import os
+
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")   # keep stdout clean (JSON output)
+
 from .builder import ContactParams, Numerics, SceneBuilder, SceneData, stability_limit
 from .engine.kinds import BodyKind, EdgeRule, RotationScheme
 from .errors import ContactOverflowError, InstabilityError, SceneError, TiceboomError

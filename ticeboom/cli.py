@@ -26,10 +26,10 @@ def _bench(args) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="ticeboom", description="3-D DEM of river ice booms (Hopkins & Tuthill 2002)")
     sub = p.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="run the small built-in scene and write its outputs")
+    d = sub.add_parser("demo", help="run the built-in floating jam (300 floes) and write its outputs")
     d.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     d.add_argument("--floes", type=int, default=300)
-    d.add_argument("--seconds", type=float, default=4.0, help="simulated time [s]")
+    d.add_argument("--seconds", type=float, default=15.0, help="simulated time [s]")
     d.add_argument("--seed", type=int, default=1)
     d.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
     d.add_argument("--threads", type=int, default=None)

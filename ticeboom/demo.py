@@ -1,5 +1,5 @@
-"""The built-in demo: a loose three-layer stack of floes on a bed inside four
-walls, settling into a pile. Writes summary.json, loads.csv and energy.csv."""
+"""The built-in demo: a few hundred floes floating on a current in a walled
+channel drift onto a barrier and pile up. Writes summary.json, loads.csv and energy.csv."""
 import csv
 import json
 import sys
@@ -8,21 +8,37 @@ from pathlib import Path
 
 import numpy as np
 
-from .builder import SceneBuilder
-from .materials import PAPER_R2
-from .packs import dense_pack
+from .buoyancy_tables import draft_flat
+from .builder import Numerics, SceneBuilder
+from .materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, add_paper_materials
 
 
-def demo_scene(floes: int = 300, seed: int = 1) -> SceneBuilder:
-    """`floes` paper floes stacked in three loose brick layers (1 mm gaps) on a
-    bed inside four walls, with small random velocities: they settle into a
-    pile. (The contact stiffness of Table 3 is meant for floating ice at
-    ~0.2 m/s; dropping dry floes from height would overlap them beyond their
-    thickness.)"""
+def demo_scene(floes: int = 300, seed: int = 1, cd: float = 0.05, vw: float = 0.15) -> SceneBuilder:
+    """`floes` paper floes released flat and floating at their draft, with
+    random small velocities, on a current Vw [m/s] in a 1.95 m wide walled
+    channel (Cd [-], Table 3 contact law and rough-wall friction); they drift
+    onto a barrier plane 0.7 m downstream of the last row and pile up."""
     rng = np.random.default_rng(seed)
-    sb = dense_pack(floes, layers=3, seed=seed)
-    n = sb._bodies[-1]["v"]
-    n[:] = rng.normal(scale=0.05, size=n.shape)
+    sb = SceneBuilder(numerics=Numerics(dt=1e-3))
+    add_paper_materials(sb)
+    w = 1.95
+    cols = 12
+    pitch_y = w / cols
+    rows = int(np.ceil(floes / cols))
+    x_end = 0.1 + 0.16 * (rows - 1)
+    barrier = x_end + 0.7
+    sb.set_water(cd=cd, vw=vw, width=w, x_range=(-0.5, barrier + 0.5))
+    sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
+    sb.add_plane((0, w, 0), (0, -1, 0), "wall", name="wall_right")
+    sb.add_plane((barrier, 0, 0), (-1, 0, 0), "barrier", name="barrier")
+    sb.add_plane((0, 0, -0.173), (0, 0, 1), "bed", name="bed")
+    zc = draft_flat(PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER)
+    k = np.arange(floes)
+    x = np.c_[0.1 + 0.16 * (k // cols), pitch_y * (k % cols + 0.5), np.full(floes, zc)]
+    x[:, :2] += rng.uniform(-0.004, 0.004, (floes, 2))
+    v = np.c_[rng.uniform(0.0, vw, floes), rng.normal(scale=0.01, size=(floes, 2))]
+    sb.add_floes(x, PAPER_R1, PAPER_R2, v=v)
+    sb.set_domain((-0.5, -0.2, -0.25), (barrier + 0.5, w + 0.2, 0.25))
     return sb
 
 
@@ -58,13 +74,19 @@ def run_demo(out: Path, floes: int = 300, seconds: float = 4.0, seed: int = 1, p
                     "elastic_tangential_J", "damping_J", "slip_J", "balance_error"])
         w.writerows(energy_rows)
     st = sim.state()
-    weight = float(sim.scene.mass.sum() * 9.81)
-    bed = loads_rows[-1][names.index("bed")]
     e = sim.energy()
+    zc = draft_flat(PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER)
+    single = np.abs(st["x"][:, 2] - zc) < PAPER_R2          # floes not rafted or under-turned
+    bar = loads_rows[-1][names.index("barrier")]
+    walls = sum(loads_rows[-1][names.index(n)][0] for n in ("wall_left", "wall_right"))
     summary = dict(floes=floes, sim_time_s=sim.time, steps=sim.step_count, dt_s=sim.dt[None],
                    wall_time_s=time.perf_counter() - t0, rebuilds=sim.rebuild_count,
-                   contacts=sim.contact_count(), pile_height_m=float(st["x"][:, 2].max() + PAPER_R2),
-                   weight_N=weight, bed_load_z_N=float(-bed[2]), energy_balance_error=e.balance_error,
-                   dissipated_J=e.dissipated)
+                   contacts=sim.contact_count(),
+                   centre_height_theory_m=zc, centre_height_median_m=float(np.median(st["x"][:, 2])),
+                   floes_in_single_layer=int(single.sum()),
+                   mean_speed_x_m_s=float(st["v"][:, 0].mean()), water_speed_m_s=float(sim.vw[None]),
+                   barrier_force_x_N=float(bar[0]), wall_force_x_N=float(walls),
+                   cover_length_m=float(st["x"][:, 0].max() - st["x"][:, 0].min() + 2 * (PAPER_R1 + PAPER_R2)),
+                   energy_balance_error=e.balance_error, drag_work_J=e.drag_work, dissipated_J=e.dissipated)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary

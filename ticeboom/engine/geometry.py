@@ -33,7 +33,8 @@ from .kinds import BodyKind
 
 vec3 = ti.math.vec3
 RIM_SAMPLES = 12
-ROOT_ITERS = 100
+RIM_ITERS = 100      # refinement cap on a rim
+SEG_ITERS = 100      # along a segment (slopes can be nearly flat over a face)
 EDGE_FRAC = 1.0 - 1e-9
 
 
@@ -91,7 +92,7 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
     th = 0.5 * (lo + hi)
     side = 0
     width = hi - lo
-    for it in range(ROOT_ITERS):
+    for it in range(RIM_ITERS):
         if it % 2 == 1 and hi - lo > 0.5 * width:
             th = 0.5 * (lo + hi)
         else:
@@ -271,7 +272,7 @@ def disk_segment(c, n, R, s0, s1, par_tol):
                 glo = g0
                 ghi = g1
                 side = 0
-                for it in range(ROOT_ITERS):
+                for it in range(SEG_ITERS):
                     if it % 2 == 0:
                         t = (lo * ghi - hi * glo) / (ghi - glo)
                     else:
