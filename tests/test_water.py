@@ -40,6 +40,25 @@ def test_floe_settles_at_the_draft_of_archimedes():
     assert sim.energy().balance_error < 5e-3
 
 
+def test_boom_log_floats_at_its_draft():
+    # A horizontal capsule (28 mm x 305 mm log, 550 kg/m^3) floats where
+    # 1000 V_sub = 550 V: centre at -1.0885 mm (capsule table, tests/test_buoyancy_tables.py).
+    from ticeboom.buoyancy_tables import draft_capsule_horizontal
+    L, r = 0.1385, 0.014
+    zc = draft_capsule_horizontal(L, r, 550.0, 1000.0)
+    assert zc == pytest.approx(-1.0885e-3, abs=2e-6)
+    sb = water_builder(cd=1.0)
+    sb.add_segment((0.5, 0.5, zc + 3e-3), (0, 1, 0), L, r, "boom")
+    sim = sb.build()
+    sim.advance(6000, loads=False)
+    z = []
+    for _ in range(200):
+        sim.advance(10, loads=False)
+        z.append(sim.state()["x"][0, 2])
+    assert np.mean(z) == pytest.approx(zc, abs=1e-4)
+    assert abs(sim.state()["normal"][0, 2]) < 1e-3        # still horizontal
+
+
 def test_tilted_floe_rights_itself():
     sb = water_builder(cd=1.0)
     sb.add_floes([[0.5, 0.5, ZC]], R1, R2, q=[tilt_q(0.4, (1, 1, 0))])

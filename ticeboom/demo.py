@@ -10,6 +10,7 @@ import numpy as np
 
 from .buoyancy_tables import draft_flat
 from .builder import Numerics, SceneBuilder
+from .errors import SceneError
 from .materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, add_paper_materials
 
 
@@ -18,6 +19,8 @@ def demo_scene(floes: int = 300, seed: int = 1, cd: float = 0.05, vw: float = 0.
     random small velocities, on a current Vw [m/s] in a 1.95 m wide walled
     channel (Cd [-], Table 3 contact law and rough-wall friction); they drift
     onto a barrier plane 0.7 m downstream of the last row and pile up."""
+    if not (isinstance(floes, (int, np.integer)) and floes >= 1):
+        raise SceneError("floes", floes, "an integer >= 1")
     rng = np.random.default_rng(seed)
     sb = SceneBuilder(numerics=Numerics(dt=1e-3))
     add_paper_materials(sb)

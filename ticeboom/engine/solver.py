@@ -99,14 +99,15 @@ class Simulation:
 
     # ---------------------------------------------------------------- fields
     def _buoyancy_tables(self):
-        """One table per distinct disk shape (R1, R2), built once per process."""
-        from ..buoyancy_tables import get_table
+        """One table per distinct shape: dilated disks (R1, R2) and capsules
+        (half-length, radius), built once per process and cached."""
+        from ..buoyancy_tables import get_capsule_table, get_table
         sc = self.scene
         shapes, self._body_shape = {}, np.full(self.n, -1, np.int32)
-        for i in np.flatnonzero(sc.kind == 0):
-            key = (round(float(sc.R1[i]), 12), round(float(sc.R2[i]), 12))
+        for i in range(self.n):
+            key = (int(sc.kind[i]), round(float(sc.R1[i]), 12), round(float(sc.R2[i]), 12))
             self._body_shape[i] = shapes.setdefault(key, len(shapes))
-        return [get_table(*k) for k in shapes]
+        return [get_table(a, b) if k == 0 else get_capsule_table(a, b) for (k, a, b) in shapes]
 
     def _grid(self, scene):
         rho = scene.R1 + scene.R2

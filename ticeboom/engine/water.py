@@ -117,6 +117,7 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
             tbuo = (cb - x).cross(fbuo)
             u_buoy = -rho_w * g * vsub * cb[2]         # hydrostatic potential -rho g int z dV
             frac = vsub / V
+    is_disk = s.body_kind[i] == 0
     # Eq. 4: this floe's share of its section's drag from last step's sums
     prev = 1 - parity
     k_old = s.body_sec[i]
@@ -132,8 +133,11 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
             dx = 0.5 * area * cd * rho_w * rel * ti.abs(rel)                # Eq. 4
             f[0] += dx / nv
     # Eq. 5: cross-stream and vertical drag against still water, scaled by the
-    # submerged fraction (a floe above the water feels none)
+    # submerged fraction (a floe above the water feels none). A boom log
+    # (segment) uses its side area 2 (L + r) x 2 r and no rotational drag.
     A = math.pi * R * R
+    if not is_disk:
+        A = 4.0 * s.body_R2[i] * R
     c5 = 0.5 * A * cd * rho_w * frac
     f[1] -= c5 * v[1] * ti.abs(v[1])
     f[2] -= c5 * v[2] * ti.abs(v[2])
@@ -141,11 +145,15 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
     # tilting  T = -(4/15) Cd rho_w R^5 w|w|,  spinning  T = -(pi/5) Cd rho_w R^5 w|w|
     wb = quat.rotate_inv(s.body_q[i], w_world)
     R5 = R ** 5 * cd * rho_w * frac
+    if not is_disk:
+        R5 = 0.0
     tb = vec3(-(4.0 / 15.0) * R5 * wb[0] * ti.abs(wb[0]), -(4.0 / 15.0) * R5 * wb[1] * ti.abs(wb[1]),
               -(math.pi / 5.0) * R5 * wb[2] * ti.abs(wb[2]))
     t += quat.rotate(s.body_q[i], tb)
     # record this floe in this step's sums
-    k = section_of(s, x)
+    k = -1
+    if is_disk:
+        k = section_of(s, x)
     vis = 0
     if k >= 0:
         vis = visible_from_bed(s, i, x)
