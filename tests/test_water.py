@@ -168,3 +168,17 @@ def test_floating_drifting_colliding_group_closes_the_energy_balance():
     assert st["x"][:, 0].max() > 2.0 - 0.08
     assert loads[-500:, b, 0].mean() > 0.01
     assert np.all(st["x"][:, 2] < 0.05)          # all still floating
+
+
+def test_spin_decays_as_the_rotational_drag_law():
+    # Floating flat floe spinning about its normal in still water:
+    # I_axis dw/dt = -(pi/5) Cd rho_w R^5 f w|w|  (R = R1 + R2, f = V_sub/V = 0.92), so
+    # w(t) = w0 / (1 + k w0 t), k = (pi/5) Cd rho_w R^5 f / I_axis.
+    cd, w0 = 0.5, 5.0
+    sb = water_builder(cd=cd, x_range=(5, 6))
+    sb.add_floes([[0.0, 0.5, ZC]], R1, R2, w=[[0, 0, w0]])
+    sim = sb.build()
+    I_axis = disk_mass_properties(R1, R2, 920.0).inertia_axis
+    k = np.pi / 5 * cd * 1000.0 * (R1 + R2) ** 5 * 0.92 / I_axis
+    sim.advance(3000, loads=False)
+    assert sim.state()["w"][0, 2] == pytest.approx(w0 / (1 + k * w0 * sim.time), rel=0.01)
