@@ -444,10 +444,10 @@ class Simulation:
 
     def energy(self) -> EnergyReport:
         """Energy terms and the balance error (see EnergyReport)."""
-        if self.step_count == 0:
-            self.advance(0)
+        if self.step_count == 0:      # nothing evaluated yet: the initial state, no contacts counted
             e = dict(kinetic_translation=float(0.5 * np.sum(self.scene.mass * np.sum(self.scene.v ** 2, 1))),
-                     kinetic_rotation=0.0, potential=float(-np.sum(self.scene.mass * (self.scene.x @ self.scene.gravity))),
+                     kinetic_rotation=float(0.5 * np.sum(self.scene.inertia * self.scene.w ** 2)),
+                     potential=float(-np.sum(self.scene.mass * (self.scene.x @ self.scene.gravity))),
                      elastic_normal=0.0, elastic_tangential=0.0, damping=0.0, slip=0.0)
             return EnergyReport(time=0.0, balance_error=0.0, buoyancy=0.0, drag_work=0.0, **e)
         e = self._energy_terms()
