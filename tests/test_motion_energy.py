@@ -68,8 +68,10 @@ def test_floe_tipped_on_its_rim_falls_flat():
 
 
 def _box_of_floes(dt, eta, mu, n_side=3, seed=3, speed=0.3, spin=3.0, lift=0.05):
+    """Violent on purpose (impacts near 1 m/s drive overlaps beyond the floe
+    thickness): it tests the integrator, so the overlap guard is switched off."""
     rng = np.random.default_rng(seed)
-    sb = builder(dt=dt, eta=eta, mu_ice=(mu, mu), mu_wall=mu, gravity=(0, 0, -9.81))
+    sb = builder(dt=dt, eta=eta, mu_ice=(mu, mu), mu_wall=mu, gravity=(0, 0, -9.81), max_overlap=np.inf)
     L = 0.6
     for p, nrm in [((0, 0, 0), (0, 0, 1)), ((-L / 2, 0, 0), (1, 0, 0)), ((L / 2, 0, 0), (-1, 0, 0)),
                    ((0, -L / 2, 0), (0, 1, 0)), ((0, L / 2, 0), (0, -1, 0))]:
@@ -281,3 +283,15 @@ def test_missing_friction_is_reported():
     sb.add_floes([[0, 0, 0]], R1, R2)
     with pytest.raises(tb.SceneError, match=r"friction\[ice,ice\]"):
         sb.freeze()
+
+
+def test_guard_stops_a_body_placed_through_a_plane():
+    # A floe whose core starts 5 cm beyond a wall would be shot out at tens of m/s;
+    # the overlap guard stops the run at the first step with a message naming the body.
+    sb = builder(dt=1e-3)
+    sb.add_plane((0, 0, 0), (1, 0, 0), "wall", name="barrier")
+    sb.add_floes([[0.5, 0, 0], [-0.05, 0, 0]], R1, R2)
+    sim = sb.build()
+    with pytest.raises(tb.InstabilityError, match=r"body 1 overlaps.*max_overlap"):
+        sim.advance(10)
+    assert sim.step_count == 1

@@ -41,7 +41,8 @@ class Numerics:
     exactly parallel);
     max_neighbours: pair slots per body; max_static_neighbours: static
     segments per body; rotation: RotationScheme; max_speed: instability
-    guard [m/s]; load_chunk: steps of static-body loads buffered on device.
+    guard [m/s]; max_overlap: instability guard on an overlap, as a fraction
+    of the two dilation radii (1: the cores touch) [-]; load_chunk: steps of static-body loads buffered on device.
     """
     dt: float = 1e-3
     skin: float = 4e-3
@@ -50,6 +51,7 @@ class Numerics:
     max_static_neighbours: int = 8
     rotation: RotationScheme = RotationScheme.WALTON_BRAUN
     max_speed: float = 50.0
+    max_overlap: float = 1.0
     load_chunk: int = 1000
 
 
@@ -314,7 +316,7 @@ class SceneBuilder:
         num, con = self.numerics, self.contact
         if not num.face_angle >= 0:
             raise SceneError("numerics.face_angle", num.face_angle, ">= 0 rad required")
-        for nm in ("dt", "skin", "max_speed"):
+        for nm in ("dt", "skin", "max_speed", "max_overlap"):
             if not getattr(num, nm) > 0:
                 raise SceneError(f"numerics.{nm}", getattr(num, nm), "> 0 required")
         for nm in ("kn", "kt_ratio"):

@@ -76,6 +76,15 @@ def contact_frame(pa, pb, ra2, rb2, fallback, face, pc, sn, gap_c, tau):
 
 
 @ti.func
+def guard_overlap(s: ti.template(), i, delta, reach):
+    """Flag an overlap beyond max_overlap x (sum of the dilation radii): the
+    cores are (nearly) through each other, which no physical case reaches."""
+    if delta > s.max_overlap[None] * reach:
+        ti.atomic_or(s.status[None], 4)
+        ti.atomic_max(s.bad_body[None], i)
+
+
+@ti.func
 def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f, mu_e, ea, eb):
     """Apply Eqs. 1-3 at a contact. Returns (in_contact, force on a, overlap,
     new history, damping power, slip energy)."""
@@ -133,6 +142,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 ki, xi, ni, R1i, s.body_kind[j], xj, nj, s.body_R1[j], tol, s.has_segment_bodies)
             n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(),
                                          face, pc, sn, gap_c, tau)
+            guard_overlap(s, i, delta, R2i + s.body_R2[j])
             touching, f, delta, ft, p_damp, slip2 = resolve(
                 s, n, delta, cp, xi, vi, wi, xj, vj, wj,
                 ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
@@ -162,6 +172,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
             ms = s.seg_material[g]
             ft_old = s.spair_ft[i, k]
             n, delta, cp = contact_frame(pa, pb, R2i, s.seg_radius[g], EZ, face, pc, sn, gap_c, tau)
+            guard_overlap(s, i, delta, R2i + s.seg_radius[g])
             touching, f, delta, ft, p_damp, slip = resolve(
                 s, n, delta, cp, xi, vi, wi, pb, zero, zero,
                 ft_old, s.mu_flat[mi, ms], s.mu_edge[mi, ms], ea, 1)
@@ -200,6 +211,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
                         ea = geo.on_rim(pa, xi, R1i)
                     mp = s.plane_material[p]
                     delta = R2i - gap
+                    guard_overlap(s, i, delta, 2.0 * R2i)      # signed distance: the core may cross by R2
                     cp = base - (R2i - 0.5 * delta) * m
                     touching, f, delta, ft, p_damp, slip = resolve(
                         s, m, delta, cp, xi, vi, wi, cp, zero, zero,

@@ -128,7 +128,8 @@ class Simulation:
         f64, i32, i64 = ti.f64, ti.i32, ti.i64
         V3 = lambda shape: ti.Vector.field(3, f64, shape=shape)  # noqa: E731
         # scalars (parameters that may change during a run are fields, not globals)
-        for name in ("dt", "kn", "eta", "kt", "par_tol", "face_angle", "skin", "kick", "max_speed"):
+        for name in ("dt", "kn", "eta", "kt", "par_tol", "face_angle", "skin", "kick", "max_speed",
+                     "max_overlap"):
             setattr(self, name, ti.field(f64, shape=()))
         self.gravity = ti.Vector.field(3, f64, shape=())
         self.grid_lo = ti.Vector(list(self.scene.domain_lo))
@@ -226,6 +227,7 @@ class Simulation:
         self.skin[None] = num.skin
         self.kick[None] = 0.5
         self.max_speed[None] = num.max_speed
+        self.max_overlap[None] = num.max_overlap
         self.gravity[None] = sc.gravity
         self.body_kind.from_numpy(sc.kind)
         self.body_material.from_numpy(sc.material)
@@ -366,6 +368,12 @@ class Simulation:
                         f"step {self.step_count} (t = {self.time:.6g} s): body {self.bad_body[None]} "
                         f"moves faster than numerics.max_speed = {self.max_speed[None]} m/s or is NaN; "
                         f"the likely cause is a time step too large for the contact stiffness")
+                if st & 4:
+                    raise InstabilityError(
+                        f"step {self.step_count} (t = {self.time:.6g} s): body {self.bad_body[None]} overlaps "
+                        f"another body beyond numerics.max_overlap = {self.max_overlap[None]} of their dilation "
+                        f"radii (cores nearly through each other); likely causes: bodies placed overlapping "
+                        f"or on the wrong side of a plane, impacts too fast for k_n, or dt too large")
                 if st & 1:
                     self._rebuild()
             if loads:
