@@ -5,7 +5,6 @@ import pytest
 
 import ticeboom as tb
 from physics_helpers import R1, R2, builder, tilt_q
-from ticeboom.engine.solver import _rotate_z
 
 
 def world_angular_momentum(sim):
@@ -273,7 +272,6 @@ def test_dt_above_stability_limit_is_rejected():
     with pytest.raises(tb.SceneError, match="numerics.dt"):
         sb.freeze()
     # the limit is 2 sqrt(m_eff / k_n) with m_eff of a force at the rim: 9.7 ms (SPEC)
-    s = builder().add_floes
     assert tb.stability_limit([0.2029], [R1], [[2.416e-4] * 3], 2000.0) == pytest.approx(9.7e-3, rel=0.01)
 
 

@@ -7,8 +7,7 @@ arrays; :meth:`SceneBuilder.build` validates them, freezes them into a
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 

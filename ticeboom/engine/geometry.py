@@ -174,7 +174,6 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
         best_g = 1e300
         ct = 1.0
         st = 0.0
-        g_prev = 0.0
         d_prev = 1.0
         for k in range(RIM_SAMPLES + 1):
             pk = c + R * (ct * u + st * v)
@@ -193,7 +192,6 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
                 if gr < best_g:
                     best_g = gr
                     best_th = t_ref
-            g_prev = gk
             d_prev = dk
             ct, st = ct * ch - st * sh, st * ch + ct * sh
         p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)

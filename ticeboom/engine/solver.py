@@ -15,8 +15,6 @@ orientations, contact history) changes every step.
 """
 
 from dataclasses import dataclass
-import math
-import time
 
 import numpy as np
 import taichi as ti
@@ -69,7 +67,7 @@ class Simulation:
     def __init__(self, scene: SceneData):
         self.scene = scene
         num = scene.numerics
-        self.n = n = scene.n_bodies
+        self.n = scene.n_bodies
         self.n_planes = len(scene.plane_point)
         self.n_segs = len(scene.seg_radius)
         self.n_static = self.n_planes + self.n_segs
