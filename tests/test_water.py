@@ -20,6 +20,16 @@ def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0),
     return sb
 
 
+def settled_heights(sim, settle=6000, samples=200, every=10):
+    """Centre heights of body 0 [m], sampled every `every` steps after `settle` steps."""
+    sim.advance(settle, loads=False)
+    z = []
+    for _ in range(samples):
+        sim.advance(every, loads=False)
+        z.append(sim.state()["x"][0, 2])
+    return np.array(z)
+
+
 def test_floe_settles_at_the_draft_of_archimedes():
     # rho_w V_sub = rho_i V: centre at -6.19 mm (draft 13.69 mm). Released flat at the
     # surface with a strong drag (Cd = 1) so that it settles in a few seconds.
@@ -29,12 +39,7 @@ def test_floe_settles_at_the_draft_of_archimedes():
     sb = water_builder(cd=1.0)
     sb.add_floes([[0.5, 0.5, 0.0]], R1, R2)
     sim = sb.build()
-    sim.advance(6000, loads=False)
-    z = []
-    for _ in range(200):
-        sim.advance(10, loads=False)
-        z.append(sim.state()["x"][0, 2])
-    z = np.array(z)
+    z = settled_heights(sim)
     assert z.mean() == pytest.approx(ZC, abs=5e-5)
     assert z.max() - z.min() < 1.5e-3
     assert sim.energy().balance_error < 5e-3
@@ -50,11 +55,7 @@ def test_boom_log_floats_at_its_draft():
     sb = water_builder(cd=1.0)
     sb.add_segment((0.5, 0.5, zc + 3e-3), (0, 1, 0), L, r, "boom")
     sim = sb.build()
-    sim.advance(6000, loads=False)
-    z = []
-    for _ in range(200):
-        sim.advance(10, loads=False)
-        z.append(sim.state()["x"][0, 2])
+    z = settled_heights(sim)
     assert np.mean(z) == pytest.approx(zc, abs=1e-4)
     assert abs(sim.state()["normal"][0, 2]) < 1e-3        # still horizontal
 

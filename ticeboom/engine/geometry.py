@@ -86,6 +86,27 @@ def _rim_eval(c, u, v, R, th, cb, nb, Rb):
 
 
 @ti.func
+def illinois_update(lo, hi, flo, fhi, x, fx, side):
+    """One bracket update of false position with the Illinois modification:
+    fx != 0 at x in (lo, hi) with flo < 0 < fhi replaces the end of its sign;
+    when the same end is replaced twice running, the other end's value is
+    halved so the bracket keeps shrinking. Returns (lo, hi, flo, fhi, side)."""
+    if fx > 0.0:
+        hi = x
+        fhi = fx
+        if side == 1:
+            flo *= 0.5
+        side = 1
+    else:
+        lo = x
+        flo = fx
+        if side == -1:
+            fhi *= 0.5
+        side = -1
+    return lo, hi, flo, fhi, side
+
+
+@ti.func
 def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
     """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi): false position (Illinois),
     with a bisection whenever two steps have not halved the bracket."""
@@ -100,20 +121,9 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
         if it % 2 == 1:
             width = hi - lo
         g, d = _rim_eval(c, u, v, R, th, cb, nb, Rb)
-        if d > 0.0:
-            hi = th
-            dhi = d
-            if side == 1:
-                dlo *= 0.5
-            side = 1
-        elif d < 0.0:
-            lo = th
-            dlo = d
-            if side == -1:
-                dhi *= 0.5
-            side = -1
-        else:
+        if d == 0.0:
             break
+        lo, hi, dlo, dhi, side = illinois_update(lo, hi, dlo, dhi, th, d, side)
         if hi - lo < 1e-13 or ti.abs(d) < 1e-24:
             break
     return th
@@ -278,20 +288,9 @@ def disk_segment(c, n, R, s0, s1, par_tol):
                     if hi - lo < 1e-14:
                         break
                     g = _seg_slope(s0, d, t, c, n, R)
-                    if g > 0.0:
-                        hi = t
-                        ghi = g
-                        if side == 1:
-                            glo *= 0.5
-                        side = 1
-                    elif g < 0.0:
-                        lo = t
-                        glo = g
-                        if side == -1:
-                            ghi *= 0.5
-                        side = -1
-                    else:
+                    if g == 0.0:
                         break
+                    lo, hi, glo, ghi, side = illinois_update(lo, hi, glo, ghi, t, g, side)
     ps = s0 + t * d
     pd, e = point_disk(ps, c, n, R)
     face = 0
