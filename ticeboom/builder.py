@@ -98,7 +98,7 @@ class SceneData:
     plane_normal: np.ndarray   # (p, 3) unit, pointing to the side bodies live on
     plane_material: np.ndarray
     plane_active: np.ndarray
-    static_names: list[str]    # planes first, then segments
+    static_names: list[str]    # planes first, then segments, then tether anchors
     # materials and options
     material_names: list[str]
     mu_flat: np.ndarray        # (nm, nm)
@@ -109,6 +109,17 @@ class SceneData:
     domain_lo: np.ndarray
     domain_hi: np.ndarray
     water: WaterParams | None = None
+    active: np.ndarray | None = None     # (n,) 1: in the run, 0: waiting (a feed) or removed
+    # elastic tension-only tethers (a span cable), shape (t, 2, ...): end k is
+    # body tether_body[t, k] at fraction tether_s[t, k] of its core half-length
+    # along its axis, or (tether_body = -1) the fixed anchor tether_anchor[t, k]
+    tether_body: np.ndarray | None = None
+    tether_s: np.ndarray | None = None
+    tether_anchor: np.ndarray | None = None
+    tether_k: np.ndarray | None = None       # stiffness [N/m]
+    tether_c: np.ndarray | None = None       # damping [N s/m]
+    tether_rest: np.ndarray | None = None    # rest length [m]
+    tether_names: list[str] | None = None
 
     @property
     def n_bodies(self) -> int:
@@ -162,6 +173,7 @@ class SceneBuilder:
         self._planes: list[tuple] = []
         self._domain = None
         self._water = None
+        self._tethers: list[tuple] = []
 
     # -- materials -----------------------------------------------------
     def add_material(self, name: str, density: float | None = None) -> int:
@@ -189,13 +201,14 @@ class SceneBuilder:
         self._friction[(i, j)] = self._friction[(j, i)] = (float(mu), float(mu_edge))
 
     # -- bodies --------------------------------------------------------
-    def add_floes(self, x, R1, R2, material: str = "ice", q=None, v=None, w=None) -> np.ndarray:
+    def add_floes(self, x, R1, R2, material: str = "ice", q=None, v=None, w=None, active=True) -> np.ndarray:
         """Add n floes (dilated disks; R1 = 0 gives spheres) in bulk.
 
         x: (n, 3) centres [m]; R1, R2: core radius and half-thickness [m]
         (scalars or (n,)); q: (n, 4) orientations (default flat, normal +z);
-        v: (n, 3) [m/s]; w: (n, 3) body-frame angular velocity [rad/s].
-        Returns the body indices.
+        v: (n, 3) [m/s]; w: (n, 3) body-frame angular velocity [rad/s];
+        active: False (or a boolean (n,) array) keeps floes out of the run
+        until Simulation.activate (a feed). Returns the body indices.
         """
         x = np.asarray(x, dtype=float)
         if x.ndim != 2 or x.shape[1] != 3:
@@ -212,6 +225,10 @@ class SceneBuilder:
             raise SceneError(f"material[{material}].density", None, "dynamic bodies need a density")
         props = [disk_mass_properties(a, b, rho) for a, b in zip(R1, R2)]
         self._add(BodyKind.DISK, x, R1, R2, m, props, q, v, w, "floes")
+        act = np.broadcast_to(np.asarray(active), (n,))
+        if act.dtype != bool:
+            raise SceneError("floes.active", act.dtype.name, "True, False or a boolean array")
+        self._bodies[-1]["active"] = act.astype(np.int32)
         return np.arange(len(self._all_kinds()) - n, len(self._all_kinds()))
 
     def add_segment(self, center, axis, half_length: float, radius: float, material: str,
@@ -255,7 +272,8 @@ class SceneBuilder:
             material=np.full(n, m), x=x,
             v=np.zeros((n, 3)) if v is None else _as_array(f"{what}.v", v, n, 3),
             q=q / qn[:, None],
-            w=np.zeros((n, 3)) if w is None else _as_array(f"{what}.w", w, n, 3)))
+            w=np.zeros((n, 3)) if w is None else _as_array(f"{what}.w", w, n, 3),
+            active=np.ones(n, np.int32)))
 
     def _all_kinds(self):
         return np.concatenate([b["kind"] for b in self._bodies]) if self._bodies else np.zeros(0)
@@ -277,6 +295,46 @@ class SceneBuilder:
             raise SceneError("plane.normal", nrm.tolist(), "a non-zero vector")
         name = name or f"plane{len(self._planes)}"
         self._planes.append((np.asarray(point, float), nrm / np.linalg.norm(nrm), self._mat(material), bool(active), name))
+        return name
+
+    def add_tether(self, end_a, end_b, stiffness: float, rest_length: float, damping: float = 0.0,
+                   name: str | None = None) -> str:
+        """An elastic, tension-only tether (a span-cable link) between two ends.
+
+        An end is a body index (attached at its centre), a pair
+        (body index, s) attached at x + s R1 axis (s in [-1, 1]: for a segment
+        -1 and +1 are the two ends of its core), or a point (x, y, z) [m]: a
+        fixed anchor whose load is reported under `name` (a load cell).
+        Force: k max(0, L - rest) + c dL/dt along the tether, never pushing.
+        stiffness k [N/m], rest_length [m], damping c [N s/m].
+        """
+        name = name or f"tether{len(self._tethers)}"
+        ends = []
+        for key, e in (("a", end_a), ("b", end_b)):
+            if isinstance(e, (int, np.integer)):
+                ends.append((int(e), 0.0, np.zeros(3)))
+            elif len(e) == 2:
+                b, frac = e
+                if not (isinstance(b, (int, np.integer)) and -1.0 <= float(frac) <= 1.0):
+                    raise SceneError(f"tether[{name}].end_{key}", e, "(body index, s) with s in [-1, 1]")
+                ends.append((int(b), float(frac), np.zeros(3)))
+            elif len(e) == 3:
+                p = np.asarray(e, float)
+                if not np.all(np.isfinite(p)):
+                    raise SceneError(f"tether[{name}].end_{key}", e, "a finite anchor point")
+                ends.append((-1, 0.0, p))
+            else:
+                raise SceneError(f"tether[{name}].end_{key}", e,
+                                 "a body index, (body index, s) or an anchor point (x, y, z)")
+        if ends[0][0] < 0 and ends[1][0] < 0:
+            raise SceneError(f"tether[{name}]", "two anchors", "at least one end on a body")
+        for nm, val, ok in (("stiffness", stiffness, stiffness > 0), ("rest_length", rest_length, rest_length >= 0),
+                            ("damping", damping, damping >= 0)):
+            if not (np.isfinite(val) and ok):
+                raise SceneError(f"tether[{name}].{nm}", val, "> 0" if nm == "stiffness" else ">= 0")
+        if any(t[-1] == name for t in self._tethers):
+            raise SceneError("tether.name", name, "tether names must be unique")
+        self._tethers.append((ends, float(stiffness), float(damping), float(rest_length), name))
         return name
 
     def set_water(self, cd: float, vw: float, width: float, x_range, dx: float = 1.0, rho: float = 1000.0,
@@ -327,6 +385,15 @@ class SceneBuilder:
         if num.dt > dt_lim:
             raise SceneError("numerics.dt", num.dt,
                              f"at most the stability limit {dt_lim:.3g} s for these bodies and k_n")
+        for ends, k, c, rest, tname in self._tethers:
+            for b, frac, _ in ends:
+                if b >= 0 and b < len(B["mass"]):
+                    m_eff = 1.0 / (1.0 / B["mass"][b] + (frac * B["R1"][b]) ** 2 / B["inertia"][b, 0])
+                    lim = 2.0 * np.sqrt(m_eff / k)
+                    if num.dt > lim:
+                        raise SceneError(f"tether[{tname}].stiffness", k,
+                                         f"at most {m_eff * (2 / num.dt) ** 2:.4g} N/m for dt = {num.dt} s "
+                                         f"(stability limit 2 sqrt(m_eff/k) = {lim:.3g} s)")
         nm_ = len(self._materials)
         mu_f = np.zeros((nm_, nm_))
         mu_e = np.zeros((nm_, nm_))
@@ -348,8 +415,13 @@ class SceneBuilder:
             dlo, dhi = lo - pad, hi + pad
         else:
             dlo, dhi = self._domain
-        S, P = self._segs, self._planes
+        S, P, T = self._segs, self._planes, self._tethers
         z3 = np.zeros((0, 3))
+        nb = len(B["kind"])
+        for ends, *_, tname in T:
+            for b, _, _ in ends:
+                if b >= nb:
+                    raise SceneError(f"tether[{tname}] body", b, f"a body index < {nb}")
         return SceneData(
             kind=B["kind"].astype(np.int32), R1=B["R1"], R2=B["R2"], mass=B["mass"], inertia=B["inertia"],
             material=B["material"].astype(np.int32), x=B["x"], v=B["v"], q=B["q"], w=B["w"],
@@ -359,10 +431,16 @@ class SceneBuilder:
             plane_normal=np.array([p[1] for p in P]) if P else z3,
             plane_material=np.array([p[2] for p in P], np.int32),
             plane_active=np.array([p[3] for p in P], np.int32),
-            static_names=[p[4] for p in P] + [s[4] for s in S],
+            static_names=[p[4] for p in P] + [s[4] for s in S]
+            + [t[-1] for t in T if any(e[0] < 0 for e in t[0])],
             material_names=names, mu_flat=mu_f, mu_edge=mu_e, gravity=self.gravity,
             contact=con, numerics=num, domain_lo=np.asarray(dlo, float), domain_hi=np.asarray(dhi, float),
-            water=self._water)
+            water=self._water, active=B["active"].astype(np.int32),
+            tether_body=np.array([[e[0] for e in t[0]] for t in T], np.int32).reshape(-1, 2),
+            tether_s=np.array([[e[1] for e in t[0]] for t in T], float).reshape(-1, 2),
+            tether_anchor=np.array([[e[2] for e in t[0]] for t in T], float).reshape(-1, 2, 3),
+            tether_k=np.array([t[1] for t in T], float), tether_c=np.array([t[2] for t in T], float),
+            tether_rest=np.array([t[3] for t in T], float), tether_names=[t[-1] for t in T])
 
     def build(self):
         """Validate, allocate the device fields and return a Simulation."""

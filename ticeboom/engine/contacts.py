@@ -14,6 +14,7 @@ from . import contact_law as law
 from . import geometry as geo
 from . import neighbours
 from . import quaternion as quat
+from . import tethers
 from . import water
 
 vec3 = ti.math.vec3
@@ -180,6 +181,8 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 slip = ft_old.norm_sqr() / (2.0 * kt)
             s.spair_ft[i, k] = ft
             s.spair_delta[i, k] = delta
+            s.spair_force[i, k] = f
+            s.spair_cp[i, k] = cp
             if touching == 1:
                 fs += f
                 ts += (cp - xi).cross(f)
@@ -224,10 +227,36 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
             s.plane_ft[i, p] = ft
             s.plane_delta[i, p] = delta
+            s.plane_force[i, p] = f
+            s.plane_cp[i, p] = cp
             e_damp += p_damp * dt
             e_slip += slip
+    if ti.static(s.n_tethers > 0):
+        for k in ti.static(range(2)):
+            t = s.body_tether[i, k]
+            if t >= 0:
+                side = s.body_tether_side[i, k]
+                p0, p1, f0, p_diss = tethers.tether_force(s, t, predicted_motion)
+                f = f0
+                p = p0
+                if side == 1:
+                    f = -f0
+                    p = p1
+                fs += f
+                ts += (p - xi).cross(f)
+                other = 1 - side
+                slot = s.teth_slot[t, other]
+                if slot >= 0:                          # the anchor's load cell (moment 0 about it)
+                    fa = -f0
+                    if other == 0:
+                        fa = f0
+                    record_load(s, rec, slot, fa, vec3(0.0))
+                    e_damp += p_diss * dt
+                elif side == 0:                        # body-body tether: count its dissipation once
+                    e_damp += p_diss * dt
     if ti.static(s.has_water):
         fb, tb, fd, td = water.drag_and_buoyancy(s, i, xi, ni, vi, wi, parity)
+        s.body_f_drag[i] = fd
         fs += fb + fd
         ts += tb + td
         pw = (fd.dot(vi) + td.dot(wi)) * dt                # signed work of the drag

@@ -37,6 +37,9 @@ class EnergyReport:
     balance_error: |E(t) - E(0) + D(t) - W(t)| / (D(t) + |W|(t) + max KE),
     E the stored total, D the dissipation, W the drag work and |W| the
     sum of its absolute increments (SPEC "Energy balance").
+    elastic_tether: energy stored in stretched tethers (the boom cable);
+    exchanged: stored energy brought in by activated bodies minus that taken
+    out by deactivated ones (a feed), counted as work in the balance.
     """
     time: float
     kinetic_translation: float
@@ -49,11 +52,13 @@ class EnergyReport:
     slip: float
     drag_work: float
     balance_error: float
+    elastic_tether: float = 0.0
+    exchanged: float = 0.0
 
     @property
     def stored(self) -> float:
         return (self.kinetic_translation + self.kinetic_rotation + self.potential + self.buoyancy
-                + self.elastic_normal + self.elastic_tangential)
+                + self.elastic_normal + self.elastic_tangential + self.elastic_tether)
 
     @property
     def dissipated(self) -> float:
@@ -70,7 +75,9 @@ class Simulation:
         self.n = scene.n_bodies
         self.n_planes = len(scene.plane_point)
         self.n_segs = len(scene.seg_radius)
-        self.n_static = self.n_planes + self.n_segs
+        self.n_tethers = len(scene.tether_k) if scene.tether_k is not None else 0
+        self.n_anchors = int(np.sum(scene.tether_body < 0)) if self.n_tethers else 0
+        self.n_static = self.n_planes + self.n_segs + self.n_anchors
         self.max_pairs = int(num.max_neighbours)
         self.max_spairs = int(num.max_static_neighbours)
         self.has_segment_bodies = bool(np.any(scene.kind == 1))
@@ -88,6 +95,7 @@ class Simulation:
         self.time = 0.0
         self._E0 = None
         self._ke_max = 0.0
+        self._exchanged = 0.0         # stored energy brought in by activated bodies minus taken out [J]
         self._grid(scene)
         self._allocate()
         self._fill()
@@ -153,6 +161,15 @@ class Simulation:
         self.plane_point, self.plane_normal = V3(P), V3(P)
         self.plane_material = ti.field(i32, shape=P)
         self.plane_active = ti.field(i32, shape=P)
+        T = max(self.n_tethers, 1)
+        self.teth_body = ti.field(i32, shape=(T, 2))
+        self.teth_slot = ti.field(i32, shape=(T, 2))
+        self.teth_s = ti.field(f64, shape=(T, 2))
+        self.teth_anchor = V3((T, 2))
+        self.teth_k, self.teth_c, self.teth_rest = (ti.field(f64, shape=T) for _ in range(3))
+        self.body_tether = ti.field(i32, shape=(n, 2))
+        self.body_tether_side = ti.field(i32, shape=(n, 2))
+        self.body_active = ti.field(i32, shape=n)
         self.col_start = ti.field(i32, shape=len(self._col_start))
         self.col_items = ti.field(i32, shape=len(self._col_items))
         # state
@@ -162,6 +179,7 @@ class Simulation:
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
+        self.body_f_drag = V3(n)
         self.body_e_damp = ti.field(f64, shape=n)
         self.body_e_slip = ti.field(f64, shape=n)
         # pair lists (half lists, sorted) and their per-slot results
@@ -183,8 +201,10 @@ class Simulation:
         self.old_scount = ti.field(i32, shape=n)
         self.old_sid = ti.field(i32, shape=(n, MS))
         self.old_sft = V3((n, MS))
+        self.spair_force, self.spair_cp = V3((n, MS)), V3((n, MS))
         self.plane_ft = V3((n, P))
         self.plane_delta = ti.field(f64, shape=(n, P))
+        self.plane_force, self.plane_cp = V3((n, P)), V3((n, P))
         # grid
         self.cell_count = ti.field(i32, shape=self.n_cells)
         self.cell_start = ti.field(i32, shape=self.n_cells + 1)
@@ -248,6 +268,31 @@ class Simulation:
             self.plane_active.from_numpy(sc.plane_active)
         self.col_start.from_numpy(self._col_start)
         self.col_items.from_numpy(self._col_items)
+        self.body_active.from_numpy(np.ones(self.n, np.int32) if sc.active is None else sc.active.astype(np.int32))
+        self.body_tether.fill(-1)
+        if self.n_tethers:
+            slot = np.full((self.n_tethers, 2), -1, np.int32)
+            slot[sc.tether_body < 0] = self.n_planes + self.n_segs + np.arange(self.n_anchors)
+            bt = np.full((self.n, 2), -1, np.int32)
+            side = np.zeros((self.n, 2), np.int32)
+            for t in range(self.n_tethers):
+                for e in range(2):
+                    b = sc.tether_body[t, e]
+                    if b >= 0:
+                        free = np.flatnonzero(bt[b] < 0)
+                        if len(free) == 0:
+                            raise SceneError(f"tether[{sc.tether_names[t]}]", f"body {b}",
+                                             "a body may carry at most two tether ends")
+                        bt[b, free[0]], side[b, free[0]] = t, e
+            self.teth_body.from_numpy(sc.tether_body)
+            self.teth_slot.from_numpy(slot)
+            self.teth_s.from_numpy(sc.tether_s)
+            self.teth_anchor.from_numpy(sc.tether_anchor)
+            self.teth_k.from_numpy(sc.tether_k)
+            self.teth_c.from_numpy(sc.tether_c)
+            self.teth_rest.from_numpy(sc.tether_rest)
+            self.body_tether.from_numpy(bt)
+            self.body_tether_side.from_numpy(side)
         w = sc.water
         if w is not None:
             self.rho_w[None] = w.rho
@@ -291,9 +336,11 @@ class Simulation:
                 self.sec_vx[parity, k] = 0
                 self.sec_area[parity, k] = 0
         for i in range(self.n):
-            contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, water
+            if self.body_active[i] == 1:
+                contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, tethers, water
         for i in range(self.n):
-            motion.move_body(self, i)                 # stage 2: integrate
+            if self.body_active[i] == 1:
+                motion.move_body(self, i)                 # stage 2: integrate
         return self.status[None]
 
     @ti.kernel
@@ -306,19 +353,26 @@ class Simulation:
         for c in range(self.n_cells):
             self.cell_count[c] = 0
         for i in range(self.n):
-            c = neighbours.cell_index(self, neighbours.cell_coords(self, self.body_x[i]))
+            c = -1
+            if self.body_active[i] == 1:
+                c = neighbours.cell_index(self, neighbours.cell_coords(self, self.body_x[i]))
+                ti.atomic_add(self.cell_count[c], 1)
             self.body_cell[i] = c
-            ti.atomic_add(self.cell_count[c], 1)
         ti.loop_config(serialize=True)
         for c in range(self.n_cells):
             self.cell_start[c + 1] = self.cell_start[c] + self.cell_count[c]
             self.cell_count[c] = 0
         for i in range(self.n):
             c = self.body_cell[i]
-            r = ti.atomic_add(self.cell_count[c], 1)
-            self.cell_items[self.cell_start[c] + r] = i
+            if c >= 0:
+                r = ti.atomic_add(self.cell_count[c], 1)
+                self.cell_items[self.cell_start[c] + r] = i
         for i in range(self.n):
-            neighbours.build_lists(self, i, skin)
+            if self.body_active[i] == 1:
+                neighbours.build_lists(self, i, skin)
+            else:
+                self.pair_count[i] = 0
+                self.spair_count[i] = 0
         for i in range(self.n):
             neighbours.sort_reverse(self, i)
 
@@ -381,6 +435,97 @@ class Simulation:
             return np.concatenate(rows) if rows else np.zeros((0, self.n_static, 6))
         return None
 
+    # ---------------------------------------------------------------- feed
+    def _check_indices(self, idx, want_active: int):
+        idx = np.atleast_1d(np.asarray(idx))
+        if idx.dtype.kind not in "iu" or np.any(idx < 0) or np.any(idx >= self.n):
+            raise SceneError("bodies", idx.tolist()[:8], f"integer indices in [0, {self.n})")
+        act = self.body_active.to_numpy()
+        bad = idx[act[idx] != want_active]
+        if len(bad):
+            raise SceneError("bodies", bad.tolist()[:8], "waiting (inactive) bodies" if want_active == 0
+                             else "bodies in the run (active)")
+        return idx.astype(int), act
+
+    def activate(self, idx, x, v=None, q=None, w=None):
+        """Bring waiting bodies into the run (a feed): centres x (k, 3) [m],
+        velocities v (k, 3) [m/s] (default 0), orientations q (k, 4)
+        (default flat), body-frame angular velocities w (k, 3) [rad/s]. The
+        caller places them clear of other bodies. Their stored energy is
+        booked as brought in, so the energy balance stays closed."""
+        idx, act = self._check_indices(idx, 0)
+        k = len(idx)
+        x = np.asarray(x, float).reshape(k, 3)
+        v = np.zeros((k, 3)) if v is None else np.asarray(v, float).reshape(k, 3)
+        q = np.tile([1.0, 0, 0, 0], (k, 1)) if q is None else np.asarray(q, float).reshape(k, 4)
+        w = np.zeros((k, 3)) if w is None else np.asarray(w, float).reshape(k, 3)
+        if not all(np.all(np.isfinite(a)) for a in (x, v, q, w)):
+            raise SceneError("activate", "non-finite entries", "finite x, v, q, w")
+        q = q / np.linalg.norm(q, axis=1)[:, None]
+        for f, val in ((self.body_x, x), (self.body_v, v), (self.body_q, q), (self.body_w, w),
+                       (self.body_a, np.zeros((k, 3))), (self.body_alpha, np.zeros((k, 3)))):
+            a = f.to_numpy()
+            a[idx] = val
+            f.from_numpy(a)
+        act[idx] = 1
+        self.body_active.from_numpy(act)
+        sc = self.scene
+        e = (0.5 * sc.mass[idx] * np.sum(v * v, 1) + 0.5 * np.sum(sc.inertia[idx] * w * w, 1)
+             - sc.mass[idx] * (x @ sc.gravity) + self._host_buoyancy_energy(idx, x, _rotate_z(q)))
+        self._exchanged += float(e.sum())
+        self._rebuild()
+
+    def deactivate(self, idx):
+        """Take bodies out of the run (e.g. ice that left the channel). Their
+        stored energy is booked as taken out."""
+        idx, act = self._check_indices(idx, 1)
+        sc, dt = self.scene, self.dt[None]
+        v = self.body_v.to_numpy()[idx] - 0.5 * dt * self.body_a.to_numpy()[idx]
+        x = self.body_x.to_numpy()[idx] - dt * self.body_v.to_numpy()[idx]
+        w = self.body_w.to_numpy()[idx]
+        eb = self.body_e_buoy.to_numpy()
+        e = (0.5 * sc.mass[idx] * np.sum(v * v, 1) + 0.5 * np.sum(sc.inertia[idx] * w * w, 1)
+             - sc.mass[idx] * (x @ sc.gravity) + eb[idx])
+        self._exchanged -= float(e.sum())
+        eb[idx] = 0.0
+        self.body_e_buoy.from_numpy(eb)
+        for f in (self.plane_delta, self.spair_delta):
+            a = f.to_numpy()
+            a[idx] = 0.0
+            f.from_numpy(a)
+        act[idx] = 0
+        self.body_active.from_numpy(act)
+        sec = self.body_sec.to_numpy()
+        sec[idx] = -1
+        self.body_sec.from_numpy(sec)
+        self._rebuild()
+
+    def _host_buoyancy_energy(self, idx, x, normal):
+        """-rho_w g V_sub z_b [J] for bodies idx at x with unit normals, from
+        the same tables and bilinear interpolation as the kernel."""
+        out = np.zeros(len(idx))
+        if not self.has_buoyancy:
+            return out
+        rho, g = self.scene.water.rho, -self.scene.gravity[2]
+        for k, i in enumerate(idx):
+            t = self._tables[self._body_shape[i]]
+            nz = abs(normal[k, 2])
+            tilt = np.arccos(min(nz, 1.0))
+            fz = np.clip((x[k, 2] - t.zc[0]) / (t.zc[1] - t.zc[0]), 0, len(t.zc) - 1)
+            ft = np.clip(tilt / (t.tilt[1] - t.tilt[0]), 0, len(t.tilt) - 1)
+            iz, it = min(int(fz), len(t.zc) - 2), min(int(ft), len(t.tilt) - 2)
+            az, at = fz - iz, ft - it
+            lerp = lambda a: ((1 - az) * (1 - at) * a[iz, it] + az * (1 - at) * a[iz + 1, it]  # noqa: E731
+                              + (1 - az) * at * a[iz, it + 1] + az * at * a[iz + 1, it + 1])
+            vsub, bt, bn = lerp(t.volume), lerp(t.b_t), lerp(t.b_n)
+            zb = x[k, 2] - bt * np.sqrt(max(0.0, 1 - nz * nz)) + bn * nz
+            out[k] = -rho * g * vsub * zb
+        return out
+
+    def active(self) -> np.ndarray:
+        """Boolean (n,): bodies in the run."""
+        return self.body_active.to_numpy().astype(bool)
+
     def set_plane_active(self, name: str, active: bool):
         """Switch a plane (e.g. the temporary barrier) on or off."""
         names = self.scene.static_names[:self.n_planes]
@@ -414,28 +559,87 @@ class Simulation:
         (n,3) world unit normal (disk axis)."""
         q = self.body_q.to_numpy()
         return dict(x=self.body_x.to_numpy(), v=self.body_v.to_numpy(), q=q,
-                    w=self.body_w.to_numpy(), normal=_rotate_z(q))
+                    w=self.body_w.to_numpy(), normal=_rotate_z(q), active=self.active())
+
+    def contacts(self) -> dict[str, np.ndarray]:
+        """Touching contacts of the last force evaluation.
+
+        Body-body: pair_i, pair_j, pair_force (force on i from j [N]) and
+        pair_point (contact point [m]). Static: static_body, static_id
+        (index into static_names), static_force (force on the body [N]),
+        static_point. Plus drag (n, 3): the water drag force on each body [N]."""
+        dt = self.dt[None]
+        x = self.body_x.to_numpy() - dt * self.body_v.to_numpy()     # positions at the force time
+        cnt = self.pair_count.to_numpy()
+        M = self.max_pairs
+        used = (np.arange(M)[None, :] < cnt[:, None]) & (self.pair_delta.to_numpy() > 0)
+        ii, kk = np.nonzero(used)
+        pj = self.pair_j.to_numpy()[ii, kk]
+        out = dict(pair_i=ii.astype(np.int32), pair_j=pj.astype(np.int32),
+                   pair_force=self.pair_force.to_numpy()[ii, kk],
+                   pair_point=x[ii] + self.pair_arm_a.to_numpy()[ii, kk])
+        bodies, ids, forces, points = [], [], [], []
+        if self.n_planes:
+            pd = self.plane_delta.to_numpy()
+            pd[~self.active()] = 0.0
+            b, p = np.nonzero(pd > 0)
+            bodies.append(b), ids.append(p)
+            forces.append(self.plane_force.to_numpy()[b, p]), points.append(self.plane_cp.to_numpy()[b, p])
+        if self.n_segs:
+            sc = self.spair_count.to_numpy()
+            used = (np.arange(self.max_spairs)[None, :] < sc[:, None]) & (self.spair_delta.to_numpy() > 0)
+            b, k = np.nonzero(used)
+            bodies.append(b), ids.append(self.n_planes + self.spair_id.to_numpy()[b, k])
+            forces.append(self.spair_force.to_numpy()[b, k]), points.append(self.spair_cp.to_numpy()[b, k])
+        cat = lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape)  # noqa: E731
+        out.update(static_body=cat(bodies, 0).astype(np.int32), static_id=cat(ids, 0).astype(np.int32),
+                   static_force=cat(forces, (0, 3)), static_point=cat(points, (0, 3)),
+                   drag=self.body_f_drag.to_numpy())
+        return out
 
     def static_names(self) -> list[str]:
         return list(self.scene.static_names)
 
     def contact_count(self) -> int:
         """Number of touching body-body pairs."""
-        return int(np.count_nonzero(self.pair_delta.to_numpy() > 0))
+        return int(np.count_nonzero(self._slots(self.pair_delta, self.pair_count) > 0))
+
+    @staticmethod
+    def _slots(field, count):
+        """The used slots of a per-body slot field (n, M, ...), flattened: a
+        list that shrank at a rebuild leaves stale values beyond its count."""
+        a = field.to_numpy()
+        used = np.arange(a.shape[1])[None, :] < count.to_numpy()[:, None]
+        return a[used]
 
     def _energy_terms(self):
         s = self.scene
         dt = self.dt[None]
-        v = self.body_v.to_numpy() - 0.5 * dt * self.body_a.to_numpy()
-        x = self.body_x.to_numpy() - dt * self.body_v.to_numpy()
-        w = self.body_w.to_numpy() - 0.5 * dt * self.body_alpha.to_numpy()
-        m, I = s.mass, s.inertia
+        act = self.body_active.to_numpy().astype(bool)
+        v = (self.body_v.to_numpy() - 0.5 * dt * self.body_a.to_numpy())[act]
+        x_all = self.body_x.to_numpy() - dt * self.body_v.to_numpy()
+        x = x_all[act]
+        w = (self.body_w.to_numpy() - 0.5 * dt * self.body_alpha.to_numpy())[act]
+        m, I = s.mass[act], s.inertia[act]
+        e_teth = 0.0
+        if self.n_tethers:
+            q = self.body_q.to_numpy()
+            ends = []
+            for e in range(2):
+                b = s.tether_body[:, e]
+                p = s.tether_anchor[:, e].copy()
+                on = b >= 0
+                p[on] = x_all[b[on]] + (s.tether_s[on, e] * s.R1[b[on]])[:, None] * _rotate_z(q[b[on]])
+                ends.append(p)
+            stretch = np.maximum(0.0, np.linalg.norm(ends[1] - ends[0], axis=1) - s.tether_rest)
+            e_teth = float(0.5 * np.sum(s.tether_k * stretch ** 2))
         kt = self.kt[None]
         kn = self.kn[None]
-        ft2 = (np.sum(self.pair_ft.to_numpy() ** 2) + np.sum(self.plane_ft.to_numpy() ** 2)
-               + np.sum(self.spair_ft.to_numpy() ** 2))
-        d2 = (np.sum(self.pair_delta.to_numpy() ** 2) + np.sum(self.plane_delta.to_numpy() ** 2)
-              + np.sum(self.spair_delta.to_numpy() ** 2))
+        ft2 = (np.sum(self._slots(self.pair_ft, self.pair_count) ** 2) + np.sum(self.plane_ft.to_numpy()[act] ** 2)
+               + np.sum(self._slots(self.spair_ft, self.spair_count) ** 2))
+        d2 = (np.sum(self._slots(self.pair_delta, self.pair_count) ** 2)
+              + np.sum(self.plane_delta.to_numpy()[act] ** 2)
+              + np.sum(self._slots(self.spair_delta, self.spair_count) ** 2))
         return dict(
             kinetic_translation=float(0.5 * np.sum(m * np.sum(v * v, 1))),
             kinetic_rotation=float(0.5 * np.sum(I * w * w)),
@@ -446,7 +650,8 @@ class Simulation:
             damping=float(np.sum(self.body_e_damp.to_numpy())),
             slip=float(np.sum(self.body_e_slip.to_numpy())),
             drag_work=float(np.sum(self.body_e_drag.to_numpy())),
-            drag_work_abs=float(np.sum(self.body_e_drag_abs.to_numpy())))
+            drag_work_abs=float(np.sum(self.body_e_drag_abs.to_numpy())),
+            elastic_tether=e_teth, exchanged=self._exchanged)
 
     def energy(self) -> EnergyReport:
         """Energy terms and the balance error (see EnergyReport)."""
@@ -458,11 +663,12 @@ class Simulation:
             return EnergyReport(time=0.0, balance_error=0.0, buoyancy=0.0, drag_work=0.0, **e)
         e = self._energy_terms()
         stored = lambda d: sum(d[k] for k in ("kinetic_translation", "kinetic_rotation", "potential",  # noqa: E731
-                                             "buoyancy", "elastic_normal", "elastic_tangential"))
+                                             "buoyancy", "elastic_normal", "elastic_tangential",
+                                             "elastic_tether"))
         e0 = self._E0
         diss = e["damping"] + e["slip"] - e0["damping"] - e0["slip"]
-        work = e["drag_work"] - e0["drag_work"]
-        work_abs = e["drag_work_abs"] - e0["drag_work_abs"]
+        work = e["drag_work"] - e0["drag_work"] + e["exchanged"] - e0["exchanged"]
+        work_abs = e["drag_work_abs"] - e0["drag_work_abs"] + abs(e["exchanged"] - e0["exchanged"])
         self._ke_max = max(self._ke_max, e["kinetic_translation"] + e["kinetic_rotation"],
                            e0["kinetic_translation"] + e0["kinetic_rotation"])
         resid = stored(e) - stored(e0) + diss - work
