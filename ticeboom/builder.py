@@ -98,6 +98,7 @@ class SceneData:
     plane_normal: np.ndarray   # (p, 3) unit, pointing to the side bodies live on
     plane_material: np.ndarray
     plane_active: np.ndarray
+    plane_depth: np.ndarray    # (p,) [m] bodies deeper than this behind the plane do not feel it
     static_names: list[str]    # planes first, then segments, then tether anchors
     # materials and options
     material_names: list[str]
@@ -110,6 +111,7 @@ class SceneData:
     domain_hi: np.ndarray
     water: WaterParams | None = None
     active: np.ndarray | None = None     # (n,) 1: in the run, 0: waiting (a feed) or removed
+    roll_lock: np.ndarray | None = None  # (n,) 1: no spin about the body axis (boom logs)
     # elastic tension-only tethers (a span cable), shape (t, 2, ...): end k is
     # body tether_body[t, k] at fraction tether_s[t, k] of its core half-length
     # along its axis, or (tether_body = -1) the fixed anchor tether_anchor[t, k]
@@ -232,10 +234,12 @@ class SceneBuilder:
         return np.arange(len(self._all_kinds()) - n, len(self._all_kinds()))
 
     def add_segment(self, center, axis, half_length: float, radius: float, material: str,
-                    v=(0, 0, 0), w=(0, 0, 0), mass: float | None = None) -> int:
+                    v=(0, 0, 0), w=(0, 0, 0), mass: float | None = None, roll_locked: bool = False) -> int:
         """A dynamic dilated segment (capsule), e.g. a boom log. axis: direction
         of the core; half_length: half the core length [m]; radius [m];
-        mass [kg] overrides density x volume (inertia scaled with it)."""
+        mass [kg] overrides density x volume (inertia scaled with it);
+        roll_locked: the segment cannot spin about its own axis (a boom log
+        held by its cable connections); it can still yaw and pitch."""
         if not half_length >= 0:
             raise SceneError("segment.half_length", half_length, ">= 0 m required")
         if not radius > 0:
@@ -257,6 +261,7 @@ class SceneBuilder:
         q = quaternion_from_z(axis / np.linalg.norm(axis))
         self._add(BodyKind.SEGMENT, np.atleast_2d(center).astype(float), [half_length], [radius], m,
                   [p], q[None], np.atleast_2d(v), np.atleast_2d(w), "segment")
+        self._bodies[-1]["roll_lock"] = np.array([int(bool(roll_locked))], np.int32)
         return len(self._all_kinds()) - 1
 
     def _add(self, kind, x, R1, R2, m, props, q, v, w, what):
@@ -273,7 +278,7 @@ class SceneBuilder:
             v=np.zeros((n, 3)) if v is None else _as_array(f"{what}.v", v, n, 3),
             q=q / qn[:, None],
             w=np.zeros((n, 3)) if w is None else _as_array(f"{what}.w", w, n, 3),
-            active=np.ones(n, np.int32)))
+            active=np.ones(n, np.int32), roll_lock=np.zeros(n, np.int32)))
 
     def _all_kinds(self):
         return np.concatenate([b["kind"] for b in self._bodies]) if self._bodies else np.zeros(0)
@@ -287,14 +292,21 @@ class SceneBuilder:
         self._segs.append((np.asarray(a, float), np.asarray(b, float), float(radius), self._mat(material), name))
         return name
 
-    def add_plane(self, point, normal, material: str, name: str | None = None, active: bool = True) -> str:
+    def add_plane(self, point, normal, material: str, name: str | None = None, active: bool = True,
+                  depth: float | None = None) -> str:
         """A fixed plane through point with unit normal pointing to where bodies
-        live (walls, bed, barrier). Planes can be switched off during a run."""
+        live (walls, bed, barrier). Planes can be switched off during a run.
+        depth [m]: a plate, not a half-space: bodies whose core is more than
+        depth behind the plane do not feel it (a barrier across a channel with
+        a boom downstream of it); default: the whole half-space."""
+        if depth is not None and not (np.isfinite(depth) and depth > 0):
+            raise SceneError("plane.depth", depth, "> 0 m (or None: the whole half-space)")
         nrm = np.asarray(normal, float)
         if not np.linalg.norm(nrm) > 0:
             raise SceneError("plane.normal", nrm.tolist(), "a non-zero vector")
         name = name or f"plane{len(self._planes)}"
-        self._planes.append((np.asarray(point, float), nrm / np.linalg.norm(nrm), self._mat(material), bool(active), name))
+        self._planes.append((np.asarray(point, float), nrm / np.linalg.norm(nrm), self._mat(material), bool(active), name,
+                             1e30 if depth is None else float(depth)))
         return name
 
     def add_tether(self, end_a, end_b, stiffness: float, rest_length: float, damping: float = 0.0,
@@ -431,11 +443,12 @@ class SceneBuilder:
             plane_normal=np.array([p[1] for p in P]) if P else z3,
             plane_material=np.array([p[2] for p in P], np.int32),
             plane_active=np.array([p[3] for p in P], np.int32),
+            plane_depth=np.array([p[5] for p in P]),
             static_names=[p[4] for p in P] + [s[4] for s in S]
             + [t[-1] for t in T if any(e[0] < 0 for e in t[0])],
             material_names=names, mu_flat=mu_f, mu_edge=mu_e, gravity=self.gravity,
             contact=con, numerics=num, domain_lo=np.asarray(dlo, float), domain_hi=np.asarray(dhi, float),
-            water=self._water, active=B["active"].astype(np.int32),
+            water=self._water, active=B["active"].astype(np.int32), roll_lock=B["roll_lock"].astype(np.int32),
             tether_body=np.array([[e[0] for e in t[0]] for t in T], np.int32).reshape(-1, 2),
             tether_s=np.array([[e[1] for e in t[0]] for t in T], float).reshape(-1, 2),
             tether_anchor=np.array([[e[2] for e in t[0]] for t in T], float).reshape(-1, 2, 3),

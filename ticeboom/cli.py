@@ -1,4 +1,4 @@
-"""Command line: `ticeboom demo`, `ticeboom bench`."""
+"""Command line: `ticeboom demo`, `ticeboom run`, `ticeboom table4`, `ticeboom bench`."""
 import argparse
 import json
 import sys
@@ -15,6 +15,24 @@ def _demo(args) -> int:
                        progress=not args.quiet)
     print(json.dumps(summary, indent=1))
     return 0
+
+
+def _run(args) -> int:
+    from . import init
+    from .run import parse_overrides, run_scene_file
+    from .scenefile import load_case
+    over = parse_overrides(args.set)
+    case = load_case(args.scene, over)                     # validate before starting Taichi
+    init(args.arch, threads=args.threads or case.numerics.threads or None)
+    out = Path(args.out) if args.out else Path("runs") / case.name
+    summary = run_scene_file(args.scene, out, over, progress=not args.quiet)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+def _table4(args) -> int:
+    from .table4 import main as table4_main
+    return table4_main(args)
 
 
 def _bench(args) -> int:
@@ -34,6 +52,28 @@ def main(argv=None) -> int:
     d.add_argument("--threads", type=int, default=None)
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=_demo)
+    r = sub.add_parser("run", help="run a scene file (e.g. scenes/quick_rough.toml): run.h5, summary.json, forces.png")
+    r.add_argument("scene", help="scene file (.toml)")
+    r.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scene value, e.g. --set seed=2 --set numerics.dt=2e-3")
+    r.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
+    r.add_argument("--threads", type=int, default=None)
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=_run)
+    t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
+    t4.add_argument("--scenes", default="scenes", help="folder with crrel_*.toml (default scenes)")
+    t4.add_argument("--cases", nargs="+", default=None, help="case names (default: all crrel_* files)")
+    t4.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="replicates (default 1 2 3)")
+    t4.add_argument("--runs", default="runs/table4", help="folder for the runs (default runs/table4)")
+    t4.add_argument("--out", default="docs/results", help="where table4.csv/.md go (default docs/results)")
+    t4.add_argument("--set", action="append", metavar="KEY=VALUE", help="override values in every case")
+    t4.add_argument("--collect-only", action="store_true",
+                    help="do not run: build the table from the summaries already in --runs")
+    t4.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
+    t4.add_argument("--threads", type=int, default=None)
+    t4.add_argument("--quiet", action="store_true")
+    t4.set_defaults(func=_table4)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")
     b.add_argument("--sizes", type=int, nargs="+", default=[4000, 16000])

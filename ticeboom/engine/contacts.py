@@ -206,7 +206,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 # signed distance along the plane normal: a core that crossed
                 # the plane still gets pushed back out
                 gap, base = face_blend((pa - p0).dot(m), pa, face, pc, sn, gap_c, tau)
-                if gap < R2i:
+                if gap < R2i and gap > -s.plane_depth[p]:
                     ea = 1
                     if face == 1:
                         ea = 0

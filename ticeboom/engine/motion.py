@@ -77,6 +77,9 @@ def move_body(s: ti.template(), i):
     if ti.static(s.rotation):
         q = s.body_q[i]
         w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick)
+        if s.body_roll_lock[i] == 1:        # held by its connections: no spin about its own axis
+            w[2] = 0.0
+            al[2] = 0.0
         s.body_w[i] = w
         s.body_alpha[i] = al
         s.body_q[i] = advance_quaternion(q, w, dt, s.exponential)

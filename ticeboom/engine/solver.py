@@ -161,6 +161,7 @@ class Simulation:
         self.plane_point, self.plane_normal = V3(P), V3(P)
         self.plane_material = ti.field(i32, shape=P)
         self.plane_active = ti.field(i32, shape=P)
+        self.plane_depth = ti.field(f64, shape=P)
         T = max(self.n_tethers, 1)
         self.teth_body = ti.field(i32, shape=(T, 2))
         self.teth_slot = ti.field(i32, shape=(T, 2))
@@ -170,6 +171,7 @@ class Simulation:
         self.body_tether = ti.field(i32, shape=(n, 2))
         self.body_tether_side = ti.field(i32, shape=(n, 2))
         self.body_active = ti.field(i32, shape=n)
+        self.body_roll_lock = ti.field(i32, shape=n)
         self.col_start = ti.field(i32, shape=len(self._col_start))
         self.col_items = ti.field(i32, shape=len(self._col_items))
         # state
@@ -266,10 +268,13 @@ class Simulation:
             self.plane_normal.from_numpy(sc.plane_normal)
             self.plane_material.from_numpy(sc.plane_material)
             self.plane_active.from_numpy(sc.plane_active)
+            self.plane_depth.from_numpy(sc.plane_depth)
         self.col_start.from_numpy(self._col_start)
         self.col_items.from_numpy(self._col_items)
         self.body_active.from_numpy(np.ones(self.n, np.int32) if sc.active is None else sc.active.astype(np.int32))
         self.body_tether.fill(-1)
+        self.body_roll_lock.from_numpy(np.zeros(self.n, np.int32) if sc.roll_lock is None
+                                       else sc.roll_lock.astype(np.int32))
         if self.n_tethers:
             slot = np.full((self.n_tethers, 2), -1, np.int32)
             slot[sc.tether_body < 0] = self.n_planes + self.n_segs + np.arange(self.n_anchors)

@@ -1,0 +1,214 @@
+"""The CRREL flume scene: scene files, boom, tethers, feed, measurements and
+a shortened flume run end to end (issue 4)."""
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from ticeboom import SceneBuilder, SceneError
+from ticeboom.buoyancy_tables import draft_flat
+from ticeboom.flume import boom_layout, build_flume
+from ticeboom.materials import PAPER_R1, PAPER_R2, add_paper_materials
+from ticeboom.measure import CoverExtent, cover_extent, probe_thickness
+from ticeboom.paper_data import TABLE4
+from ticeboom.run import run_case
+from ticeboom.scenefile import case_from_dict, load_case
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+
+def test_every_scene_file_loads_and_matches_its_name():
+    files = sorted(SCENES.glob("*.toml"))
+    names = {p.stem for p in files}
+    assert {"crrel_rough_q043", "crrel_rough_q053", "crrel_rough_q058", "crrel_smooth_q043",
+            "crrel_smooth_q053", "quick_rough", "quick_smooth"} <= names
+    for p in files:
+        c = load_case(p)
+        assert c.name == p.stem
+        if p.stem.startswith("crrel"):
+            q = int(p.stem[-3:]) / 1000
+            exp = [r for r in TABLE4 if r["discharge"] == q and r["walls"] == c.channel.walls
+                   and r["source"] == "experiment"][0]
+            assert (c.water.cd1, c.water.cd2, c.water.vw1, c.water.vw2) == (exp["Cd1"], exp["Cd2"], exp["Vw1"],
+                                                                           exp["Vw2"])
+            assert c.channel.length == 36.6 and c.channel.width == 1.95
+
+
+@pytest.mark.parametrize("d, field", [
+    ({"chanel": {}}, "chanel"),
+    ({"channel": {"lenght": 3}}, "channel.lenght"),
+    ({"channel": {"width": "wide"}}, "channel.width"),
+    ({"channel": {"width": -1.0}}, "channel.width"),
+    ({"channel": {"walls": "bumpy"}}, "channel.walls"),
+    ({"water": {"cd2": -0.1}}, "water.cd2"),
+    ({"ice": {"max_floes": 2.5}}, "ice.max_floes"),
+    ({"feed": {"start": "pour"}}, "feed.start"),
+    ({"run": {"fail_fraction": 2.0}}, "run.fail_fraction"),
+    ({"seed": -3}, "seed"),
+    ({"channel": {"boom_x": 40.0}}, "channel.barrier_upstream"),
+    ({"channel": {"cover_upstream": 3.0}}, "channel.cover_upstream"),
+    ({"numerics": {"dt": float("nan")}}, "numerics.dt"),
+])
+def test_bad_scene_values_name_the_field(d, field):
+    with pytest.raises(SceneError) as e:
+        case_from_dict(d, source="x.toml")
+    assert e.value.field == field
+    assert "x.toml" in str(e.value)
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[channel\nwidth = 1")
+    with pytest.raises(SceneError, match="valid TOML"):
+        load_case(p)
+    with pytest.raises(SceneError, match="existing"):
+        load_case(tmp_path / "none.toml")
+
+
+def test_boom_fits_the_arc_and_too_little_sag_is_refused():
+    c = load_case(SCENES / "crrel_rough_q043.toml")
+    ends, half, r, (a0, a1) = boom_layout(c)
+    assert len(ends) == 7 and half == pytest.approx(0.1385) and r == pytest.approx(0.014)
+    for p, q in ends:                      # core length preserved up to the arc-vs-chord difference
+        assert np.linalg.norm(q - p) == pytest.approx(2 * half, rel=5e-3)
+    assert a0[1] == 0 and a1[1] == pytest.approx(1.95)
+    assert max(p[0] for p, _ in ends) == pytest.approx(26.7 + c.boom.sag, abs=0.01)
+    with pytest.raises(SceneError, match="boom.sag"):
+        boom_layout(case_from_dict({"boom": {"sag": 0.3}}))
+
+
+def _tether_scene(k=1000.0, c=0.0, rest=0.3, x0=0.35):
+    sb = SceneBuilder(gravity=(0, 0, 0))
+    add_paper_materials(sb)
+    b = sb.add_floes([[x0, 0, 0]], PAPER_R1, PAPER_R2)[0]
+    sb.add_tether((0.0, 0.0, 0.0), int(b), k, rest, c, name="cell")
+    sb.set_domain((-1, -1, -1), (1, 1, 1))
+    return sb.build()
+
+
+def test_tether_pulls_never_pushes_and_its_anchor_measures_the_pull():
+    sim = _tether_scene(x0=0.35)                       # stretched 5 cm
+    L = sim.advance(1)
+    f = L[0][sim.static_names().index("cell")]
+    assert f[0] == pytest.approx(1000 * 0.05, rel=1e-6) and abs(f[1]) < 1e-12
+    sim2 = _tether_scene(x0=0.25)                      # 5 cm slack: no force
+    L2 = sim2.advance(50)
+    assert np.allclose(L2[:, sim2.static_names().index("cell")], 0.0)
+    assert np.allclose(sim2.state()["x"][0], [0.25, 0, 0])
+
+
+def test_undamped_tether_conserves_energy():
+    sim = _tether_scene(x0=0.33)
+    for _ in range(10):
+        sim.advance(100)
+    e = sim.energy()
+    assert e.elastic_tether > 0 or e.kinetic_translation > 0
+    assert e.balance_error < 2e-3
+
+
+def test_activated_and_removed_floes_keep_the_energy_balance_closed():
+    sb = SceneBuilder()
+    add_paper_materials(sb)
+    zc = draft_flat(PAPER_R1, PAPER_R2)
+    x = np.array([[0.2 * k, 0.5, zc] for k in range(6)])
+    idx = sb.add_floes(x, PAPER_R1, PAPER_R2, active=np.array([True, True, False, False, False, False]))
+    sb.set_water(cd=0.05, vw=0.1, width=1.0, x_range=(-1, 3))
+    sb.set_domain((-1, 0, -0.3), (3, 1, 0.3))
+    sim = sb.build()
+    sim.advance(200)
+    with pytest.raises(SceneError, match="waiting"):
+        sim.activate([0], [[0, 0.5, zc]])
+    sim.activate(idx[2:5], x[2:5] + [0.5, 0, 0], v=[[0.1, 0, 0]] * 3)
+    sim.advance(500)
+    sim.deactivate(idx[[0]])
+    sim.advance(300)
+    assert sim.active().tolist() == [False, True, True, True, True, False]
+    assert sim.energy().balance_error < 0.02
+
+
+def test_probe_thickness_of_one_and_two_floes_and_open_water():
+    zc = draft_flat(PAPER_R1, PAPER_R2)
+    n = np.array([[0, 0, 1.0]])
+    h = probe_thickness(np.array([[0, 0, zc]]), n, PAPER_R1, PAPER_R2,
+                        np.array([[0.0, 0.0], [0.03, 0.02], [0.5, 0.5]]))
+    assert h[0] == pytest.approx(2 * PAPER_R2, abs=1e-9) and h[1] == pytest.approx(2 * PAPER_R2, abs=1e-9)
+    assert np.isnan(h[2])
+    two = np.array([[0, 0, zc], [0.0, 0.0, zc - 2 * PAPER_R2]])
+    h2 = probe_thickness(two, np.repeat(n, 2, 0), PAPER_R1, PAPER_R2, np.array([[0.01, 0.0]]))
+    assert h2[0] == pytest.approx(4 * PAPER_R2, abs=1e-9)
+    tilt = np.array([[np.sin(0.2), 0, np.cos(0.2)]])      # tilted: a vertical line sees 2 R2 / cos
+    h3 = probe_thickness(np.array([[0, 0, zc]]), tilt, PAPER_R1, PAPER_R2, np.array([[0.0, 0.0]]), probe_radius=1e-6)
+    assert h3[0] == pytest.approx(2 * PAPER_R2 / np.cos(0.2), rel=1e-4)
+
+
+def test_cover_extent_finds_the_dense_run_upstream_of_the_head():
+    rho = PAPER_R1 + PAPER_R2
+    xs = np.arange(2.0, 6.0, 0.14)                       # 13 floes abreast every 0.14 m: dense
+    x = np.array([[a, 0.07 + 0.14 * j, 0] for a in xs for j in range(13)])
+    stray = np.array([[0.5, 1.0, 0.0]])                  # one floe far upstream is not cover
+    e = cover_extent(np.vstack([x, stray]), rho, 1.95)
+    assert e.edge_x == pytest.approx(2.0 - rho) and e.head_x == pytest.approx(xs[-1] + rho)
+    assert isinstance(e, CoverExtent) and e.length_m == pytest.approx(xs[-1] - 2.0 + 2 * rho)
+    assert np.isnan(cover_extent(stray, rho, 1.95).edge_x)
+
+
+def short_flume(walls: str) -> dict:
+    """A 7 m flume with a 2.5 m cover: about 180 floes, a 5-log boom."""
+    return {"name": f"short_{walls}", "seed": 3,
+            "channel": {"length": 6.5, "width": 1.2, "boom_x": 5.0, "barrier_upstream": 1.2,
+                        "cover_upstream": 3.8, "walls": walls, "depth": 0.173},
+            "water": {"cd1": 0.03, "vw1": 0.14, "cd2": 0.05, "vw2": 0.15},
+            "ice": {"max_floes": 400},
+            "boom": {"segments": 4, "sag": 0.3},
+            "feed": {"start": "prefill"},
+            "run": {"phase1_max": 15.0, "phase2_max": 45.0, "rest_speed": 0.003, "rest_hold": 2.0,
+                    "average": 2.0, "settle": 0.5},
+            "numerics": {"skin": 0.008},
+            "output": {"snapshot_interval": 5.0, "probes": 300}}
+
+
+@pytest.fixture(scope="module")
+def short_runs(tmp_path_factory):
+    out = {}
+    for walls in ("rough", "smooth"):
+        d = tmp_path_factory.mktemp(walls)
+        out[walls] = (run_case(case_from_dict(short_flume(walls)), d, progress=False), d)
+    return out
+
+
+@pytest.mark.slow
+def test_short_flume_partition_balance_and_outputs(short_runs):
+    rough, d_rough = short_runs["rough"]
+    smooth, _ = short_runs["smooth"]
+    for s in (rough, smooth):
+        assert s["boom_held"], s
+        assert s["stop_reason"] == "at rest", s
+        assert s["force_balance_error"] < 0.03, s          # F_boom + F_wall = under-ice drag at rest
+        assert abs(s["barrier_force_N"]) < 1e-9
+        assert s["energy_balance_error"] < 0.02
+        assert 0.01 < s["H2_m"] < 0.06 and s["length_m"] > 1.0
+    assert rough["wall_force_N"] > rough["boom_force_N"]     # rough walls carry more than the boom
+    assert smooth["boom_force_N"] > smooth["wall_force_N"]   # smooth walls carry less
+    need = {"boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
+            "energy_balance_error", "sim_time_s", "wall_time_s", "steps", "dt_s"}
+    assert need <= set(json.loads((d_rough / "summary.json").read_text()))
+    assert (d_rough / "forces.png").stat().st_size > 10_000
+    with h5py.File(d_rough / "run.h5") as f:
+        assert f["series/time"].shape[0] == f["series/boom_force"].shape[0] > 10
+        assert f["series/boom_force"].attrs["units"] == "N"
+        labels = [f["snapshots"][k].attrs["label"] for k in f["snapshots"]]
+        assert "end of phase 1" in labels and labels[-1] == "end of run"
+        last = f["snapshots"][sorted(f["snapshots"])[-1]]
+        assert {"x", "q", "v", "active", "contacts", "probes"} <= set(last)
+        assert "short_rough" in f.attrs["case_json"]
+
+
+def test_build_flume_counts_walls_and_cylinders():
+    c = case_from_dict(short_flume("rough"))
+    sb, lay = build_flume(c)
+    n_cyl = sum(1 for w in lay.wall_names if w.startswith("cyl_"))
+    assert n_cyl > 2 * int(6.5 / 0.21) - 12 and lay.prefilled > 100
+    sb2, lay2 = build_flume(case_from_dict(short_flume("smooth")))
+    assert lay2.wall_names == ["wall_left", "wall_right"]

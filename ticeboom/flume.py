@@ -1,0 +1,179 @@
+"""The CRREL flume scene (SPEC "The CRREL flume scene", paper Figs. 1-3).
+
+Builds, from a :class:`~ticeboom.scenefile.Case`, a SceneBuilder with
+
+* the channel: side walls (planes y = 0, y = w), the bed (z = -depth), an
+  inlet wall at x = 0, the temporary barrier (a plane that can be switched
+  off) and, for rough walls, vertical roughness cylinders of the floe
+  diameter centred on the wall planes every 1.5 d, from the bed to a little
+  above the surface (none next to the boom, where the logs swing);
+* the boom: floating logs (capsules) on an arc with the given downstream
+  sag, joined end to end by elastic, tension-only cable links and anchored
+  at both walls through load cells (the tether anchors `anchor_left`,
+  `anchor_right`); the links' rest lengths are their lengths as placed, so
+  the boom starts slack and unloaded;
+* the floe pool: `ice.max_floes` floes, waiting (inactive) for the feed;
+  with `feed.start = "prefill"` a loose hexagonal layer behind the barrier
+  is active from the start;
+* water sections of 1 m over the whole channel (Eq. 4).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .buoyancy_tables import draft_capsule_horizontal, draft_flat
+from .builder import ContactParams, Numerics, SceneBuilder
+from .errors import SceneError
+from .materials import RHO_ICE, RHO_WATER, Friction, add_paper_materials
+from .scenefile import Case
+
+
+@dataclass
+class FlumeLayout:
+    """What the run driver needs to know about the built scene."""
+    floes: np.ndarray              # body indices of the floe pool
+    boom: np.ndarray               # body indices of the logs
+    prefilled: int                 # floes active at the start
+    wall_names: list[str]          # side walls and roughness cylinders (F_wall)
+    anchor_names: list[str]        # load cells of the boom (F_boom)
+    R1: float
+    R2: float
+    zc_floe: float                 # floating centre height of a flat floe [m]
+    boom_apex_x: float             # downstream-most point of the boom at rest [m]
+    link_rest: np.ndarray          # rest lengths of the cable links [m]
+
+
+def boom_arc(width: float, boom_x: float, sag: float, n: int = 20001):
+    """Points (x, y) of the parabolic boom line x = boom_x + sag (1 - (2y/w - 1)^2)
+    and their arc length from y = 0."""
+    y = np.linspace(0.0, width, n)
+    x = boom_x + sag * (1.0 - (2.0 * y / width - 1.0) ** 2)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    return x, y, s
+
+
+def boom_layout(case: Case):
+    """Core end points of each log on the arc, in order from the left wall,
+    and the anchor points. Raises SceneError if the logs do not fit."""
+    ch, b = case.channel, case.boom
+    r = 0.5 * b.segment_diameter
+    half = 0.5 * b.segment_length - r            # core half-length of a capsule log
+    if half <= 0:
+        raise SceneError("boom.segment_length", b.segment_length, f"> segment_diameter = {b.segment_diameter}")
+    x, y, s = boom_arc(ch.width, ch.boom_x, b.sag)
+    total = s[-1]
+    gap_total = total - b.segments * b.segment_length - 2 * b.end_link
+    if gap_total < 0:
+        lo, hi = 0.0, 2.0 * ch.width
+        need = b.segments * b.segment_length + 2 * b.end_link
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if boom_arc(ch.width, ch.boom_x, mid, 2001)[2][-1] < need else (lo, mid)
+        raise SceneError("boom.sag", b.sag, f">= {hi:.4f} m: the logs and end links must fit on the arc")
+    gap = gap_total / max(b.segments - 1, 1)
+    at = lambda d: np.array([np.interp(d, s, x), np.interp(d, s, y)])  # noqa: E731
+    ends = []
+    pos = b.end_link
+    for _ in range(b.segments):
+        ends.append((at(pos + r), at(pos + b.segment_length - r)))
+        pos += b.segment_length + gap
+    return ends, half, r, (at(0.0), at(total))
+
+
+def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
+    """SceneBuilder and layout of a flume case (validated Case)."""
+    ch, wat, ice, bm, fd = case.channel, case.water, case.ice, case.boom, case.feed
+    rng = np.random.default_rng(case.seed)
+    num = Numerics(dt=case.numerics.dt, skin=case.numerics.skin, max_neighbours=case.numerics.max_neighbours)
+    sb = SceneBuilder(contact=ContactParams(), numerics=num)
+    fr = case.friction
+    add_paper_materials(sb, Friction(ice_flat=fr.ice_flat, ice_edge=fr.ice_edge, boom=fr.boom,
+                                     wall=case.wall_friction), boom_density=bm.density)
+    w, L, depth = ch.width, ch.length, ch.depth
+    R2 = 0.5 * ice.thickness
+    R1 = 0.5 * ice.diameter - R2
+    zc = draft_flat(R1, R2, RHO_ICE, RHO_WATER)
+    # channel
+    walls = [sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left"),
+             sb.add_plane((0, w, 0), (0, -1, 0), "wall", name="wall_right")]
+    sb.add_plane((0, 0, -depth), (0, 0, 1), "bed", name="bed")
+    sb.add_plane((0, 0, 0), (1, 0, 0), "barrier", name="inlet", depth=0.05)
+    sb.add_plane((case.barrier_x, 0, 0), (-1, 0, 0), "barrier", name="barrier", depth=0.05)
+    _, _, _, anchors = boom_layout(case)
+    apex = ch.boom_x + bm.sag
+    if ch.walls == "rough":
+        rc = 0.5 * ch.cylinder_diameter
+        k = 0
+        for xc in np.arange(0.5 * ch.cylinder_spacing, L, ch.cylinder_spacing):
+            if ch.boom_x - 2 * rc - 0.05 < xc < apex + 2 * rc:
+                continue                          # leave the boom's swing free
+            for side, yc in (("L", 0.0), ("R", w)):
+                walls.append(sb.add_static_segment((xc, yc, -depth), (xc, yc, ch.cylinder_top), rc, "wall",
+                                                   name=f"cyl_{side}{k}"))
+            k += 1
+    # boom
+    ends, half, r, (a0, a1) = boom_layout(case)
+    zb = draft_capsule_horizontal(half, r, bm.density, RHO_WATER)
+    boom = []
+    pts = [np.array([a0[0], a0[1], zb])]
+    for p, q in ends:
+        c = np.array([0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1]), zb])
+        axis = np.array([q[0] - p[0], q[1] - p[1], 0.0])
+        axis /= np.linalg.norm(axis)
+        boom.append(sb.add_segment(c, axis, half, r, "boom", roll_locked=True))
+        pts += [c - half * axis, c + half * axis]          # the core ends, where the cable attaches
+    pts.append(np.array([a1[0], a1[1], zb]))
+    rest = []
+    tether_ends = [tuple(pts[0])] + [e for b_ in boom for e in ((b_, -1.0), (b_, 1.0))] + [tuple(pts[-1])]
+    for k in range(len(boom) + 1):
+        a, b = tether_ends[2 * k], tether_ends[2 * k + 1]
+        lr = float(np.linalg.norm(pts[2 * k + 1] - pts[2 * k]))
+        name = "anchor_left" if k == 0 else "anchor_right" if k == len(boom) else f"link{k}"
+        sb.add_tether(a, b, bm.cable_stiffness, lr, bm.cable_damping, name=name)
+        rest.append(lr)
+    # floes: the prefill layer (active), then the waiting pool
+    pre = np.zeros((0, 3))
+    if fd.start == "prefill":
+        pre = prefill_positions(case, R1 + R2, zc, rng)
+    n_pool = ice.max_floes
+    if len(pre) > n_pool:
+        raise SceneError("ice.max_floes", n_pool, f">= the {len(pre)} floes of the prefill layer")
+    x = np.zeros((n_pool, 3))
+    x[:len(pre)] = pre
+    x[len(pre):] = [-1.0, 0.5 * w, zc]           # waiting floes: never touched until fed
+    active = np.arange(n_pool) < len(pre)
+    floes = sb.add_floes(x, R1, R2, "ice", active=active)
+    sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(0.0, L), dx=wat.section_length, area=wat.area)
+    sb.set_domain((-0.3, -0.1, -depth - 0.02), (L + 0.5, w + 0.1, 0.2))
+    layout = FlumeLayout(floes=floes, boom=np.array(boom), prefilled=len(pre), wall_names=walls,
+                         anchor_names=["anchor_left", "anchor_right"], R1=R1, R2=R2, zc_floe=zc,
+                         boom_apex_x=apex, link_rest=np.array(rest))
+    return sb, layout
+
+
+def prefill_positions(case: Case, rho: float, zc: float, rng) -> np.ndarray:
+    """A loose hexagonal single layer from the barrier upstream to the
+    Phase 1 target (floe centres [m]), jittered by the case seed."""
+    ch, fd = case.channel, case.feed
+    p = fd.prefill_spacing
+    m = wall_margin(case)
+    jit = 0.25 * (p - 2 * rho)
+    rows = []
+    xr = case.barrier_x - rho - jit - 1e-3
+    k = 0
+    while xr > max(case.cover_target_x, fd.x + 2 * rho):
+        off = 0.5 * p * (k % 2)
+        ys = np.arange(m + rho + jit + 1e-3 + off, ch.width - m - rho - jit - 1e-3, p)
+        rows.append(np.c_[np.full(len(ys), xr), ys])
+        xr -= p * np.sqrt(3) / 2
+        k += 1
+    xy = np.concatenate(rows) if rows else np.zeros((0, 2))
+    xy += rng.uniform(-jit, jit, xy.shape)
+    return np.c_[xy, np.full(len(xy), zc)]
+
+
+def wall_margin(case: Case) -> float:
+    """How far the walls reach into the channel [m]: the roughness cylinders' radius, or 0."""
+    return 0.5 * case.channel.cylinder_diameter if case.channel.walls == "rough" else 0.0

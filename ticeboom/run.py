@@ -1,0 +1,314 @@
+"""Run a flume case: feed, Phase 1 behind the barrier, Phase 2 against the boom.
+
+The run is a loop over intervals of `output.series_interval` simulated
+seconds; each interval advances the engine, then
+
+    feed      insert floes at the entry line (Phase 1, until the cover is long enough)
+    remove    take out floes that left over the downstream weir
+    measure   boom, wall, barrier and drag forces, cover extent, speeds, energy
+    record    a series row; a snapshot every `output.snapshot_interval`
+    decide    phase change or stop (rules below)
+
+Stopping rules (SPEC "The CRREL flume scene"):
+
+* Phase 1 ends when the feed has stopped (the cover reached
+  `channel.cover_upstream` upstream of the boom) and the ice is at rest (mean
+  floe speed below `run.rest_speed` for `run.rest_hold` s), or at
+  `run.phase1_max`. H1 is probed then; the barrier is removed and the water
+  switches to Cd2, Vw2.
+* Phase 2 ends when the ice is at rest again (boom held), when a fraction
+  `run.fail_fraction` of the floes has passed the boom (boom failed), or at
+  `run.phase2_max` (not at rest; reported).
+
+Equilibrium forces in the summary are means over the last `run.average`
+s of the run.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SceneError
+from .flume import build_flume, wall_margin
+from .measure import cover_extent, probe_points, probe_thickness
+from .output import RunWriter
+from .scenefile import Case, case_to_dict, load_case
+
+
+@dataclass
+class Loads:
+    """Column indices into the static-load array."""
+    boom: list[int]
+    walls: list[int]
+    barrier: int
+    other: list[int]
+
+
+@dataclass
+class RunState:
+    phase: int = 1
+    feeding: bool = True
+    fed: int = 0
+    passed: int = 0
+    removed: int = 0
+    rest_since: float | None = None
+    phase1_end: float | None = None
+    stop_reason: str = ""
+    H1: float = float("nan")
+    H1_points: int = 0
+    rows: list = field(default_factory=list)
+
+
+class FlumeRun:
+    """One run of a case. Use run_case() for the whole thing."""
+
+    def __init__(self, case: Case, out: Path, scene_text: str = "", progress: bool = True):
+        self.case = case
+        self.out = Path(out)
+        self.progress = progress
+        self.sb, self.layout = build_flume(case)
+        self.sim = self.sb.build()
+        self.rng = np.random.default_rng(case.seed + 1_000_003)
+        names = self.sim.static_names()
+        lay = self.layout
+        self.loads = Loads(boom=[names.index(n) for n in lay.anchor_names],
+                           walls=[names.index(n) for n in lay.wall_names],
+                           barrier=names.index("barrier"),
+                           other=[names.index(n) for n in ("bed", "inlet")])
+        self.waiting = list(lay.floes[lay.prefilled:][::-1])     # pop() gives the lowest index
+        self.st = RunState(fed=lay.prefilled)
+        self.dt = case.numerics.dt
+        self.steps_per_row = max(1, int(round(case.output.series_interval / self.dt)))
+        self.t_wall0 = time.perf_counter()
+        self.out.mkdir(parents=True, exist_ok=True)
+        sc = self.sim.scene
+        self.writer = RunWriter(
+            self.out / "run.h5", case_to_dict(case), scene_text,
+            dict(body_kind=sc.kind, R1=sc.R1, R2=sc.R2, material=sc.material, mass=sc.mass,
+                 floe_index=lay.floes, boom_index=lay.boom, plane_point=sc.plane_point,
+                 plane_normal=sc.plane_normal, seg_a=sc.seg_a, seg_b=sc.seg_b, seg_radius=sc.seg_radius,
+                 static_names=names, link_rest=lay.link_rest, material_names=sc.material_names),
+            dict(length=case.channel.length, width=case.channel.width, depth=case.channel.depth,
+                 boom_x=case.channel.boom_x, barrier_x=case.barrier_x, walls=case.channel.walls,
+                 cover_target_x=case.cover_target_x, boom_apex_x=lay.boom_apex_x))
+        self.next_snapshot = 0.0
+        self.last_feed = -1e9
+
+    # ------------------------------------------------------------ stages
+    def feed(self, t: float, x: np.ndarray, act: np.ndarray):
+        """Insert floes on free lanes of the entry line at water speed."""
+        c, lay = self.case, self.layout
+        if t - self.last_feed < c.feed.interval - 1e-9 or not self.waiting:
+            return
+        self.last_feed = t
+        rho = lay.R1 + lay.R2
+        pitch = 2 * rho + 0.01
+        m = wall_margin(c)
+        lanes = np.arange(m + rho + 0.005, c.channel.width - m - rho - 0.005 + 1e-9, pitch)
+        y = lanes + self.rng.uniform(-0.004, 0.004, len(lanes))
+        xin = np.full(len(y), c.feed.x) + self.rng.uniform(-0.004, 0.004, len(lanes))
+        near = act & (x[:, 0] < c.feed.x + 2 * pitch)
+        xn = x[near]
+        free = [k for k in range(len(y))
+                if len(xn) == 0 or np.min(np.hypot(xn[:, 0] - xin[k], xn[:, 1] - y[k])) > pitch]
+        quota = max(1, int(math.floor(c.feed.rate * c.feed.interval)))
+        free = free[:quota]
+        if not free:
+            return
+        free = self.rng.permutation(free)[:min(len(free), len(self.waiting))]
+        idx = np.array([self.waiting.pop() for _ in free])
+        pos = np.c_[xin[free], y[free], np.full(len(free), lay.zc_floe)]
+        vel = np.c_[np.full(len(free), self.sim.vw[None]), np.zeros((len(free), 2))]
+        self.sim.activate(idx, pos, vel)
+        self.st.fed += len(idx)
+
+    def remove_outflow(self, x: np.ndarray, act: np.ndarray):
+        """Floes past the end of the channel leave over the weir."""
+        gone = np.flatnonzero(act & (x[:, 0] > self.case.channel.length - 0.05))
+        gone = gone[np.isin(gone, self.layout.floes)]
+        if len(gone):
+            self.sim.deactivate(gone)
+            self.st.removed += len(gone)
+
+    def forces(self, L: np.ndarray) -> dict:
+        """Interval means of the loads: x components [N]."""
+        m = L.mean(axis=0)
+        lo = self.loads
+        return dict(boom_force=float(m[lo.boom, 0].sum()), wall_force=float(m[lo.walls, 0].sum()),
+                    barrier_force=float(m[lo.barrier, 0]), other_force=float(m[lo.other, 0].sum()),
+                    anchor_left=m[lo.boom[0], :3], anchor_right=m[lo.boom[1], :3])
+
+    def probe(self, x, normal, ext) -> tuple[float, dict]:
+        c, lay = self.case, self.layout
+        pts = probe_points(ext, c.channel.width, c.output.probes, self.rng, 0.5 * c.output.probe_diameter)
+        th = probe_thickness(x, normal, lay.R1, lay.R2, pts, 0.5 * c.output.probe_diameter)
+        ok = np.isfinite(th)
+        H = float(th[ok].mean()) if ok.any() else float("nan")
+        return H, dict(x=pts[:, 0] if len(pts) else np.zeros(0), y=pts[:, 1] if len(pts) else np.zeros(0),
+                       thickness=th)
+
+    # ------------------------------------------------------------ loop
+    def run(self) -> dict:
+        c, sim, st, lay = self.case, self.sim, self.st, self.layout
+        floe_mask = np.zeros(sim.n, bool)
+        floe_mask[lay.floes] = True
+        rho = lay.R1 + lay.R2
+        sim.set_water(cd=c.water.cd1, vw=0.0)
+        t_end1 = c.run.settle + c.run.phase1_max
+        t_max = t_end1 + c.run.phase2_max
+        current_on = False
+        try:
+            while True:
+                L = sim.advance(self.steps_per_row)
+                t = sim.time
+                if not current_on and t >= c.run.settle - 1e-9:
+                    sim.set_water(cd=c.water.cd1, vw=c.water.vw1)
+                    current_on = True
+                s = sim.state()
+                act = s["active"] & floe_mask
+                x = s["x"]
+                if st.feeding and current_on:
+                    self.feed(t, x, s["active"])
+                self.remove_outflow(x, s["active"])
+                passed_now = int(np.count_nonzero(act & (x[:, 0] > lay.boom_apex_x + 0.3)))
+                st.passed = max(st.passed, passed_now + st.removed)
+                F = self.forces(L)
+                xa = x[act]
+                ext = cover_extent(xa, rho, c.channel.width)
+                speed = float(np.linalg.norm(s["v"][act], axis=1).mean()) if act.any() else 0.0
+                drag = float(sim.body_f_drag.to_numpy()[act, 0].sum())
+                e = sim.energy()
+                row = dict(time=t, phase=st.phase, drag_force=drag, floes_active=int(act.sum()),
+                           floes_passed=st.passed, mean_speed=speed, cover_edge=ext.edge_x,
+                           cover_length=ext.length_m, energy_balance_error=e.balance_error, **F)
+                self.writer.add_row(row)
+                st.rows.append(row)
+                if t >= self.next_snapshot - 1e-9:
+                    self.writer.add_snapshot(t, st.phase, "periodic", s)
+                    self.next_snapshot += c.output.snapshot_interval
+                self._progress(t, t_max, int(act.sum()))
+                # decisions
+                if st.phase == 1 and current_on:
+                    # feed while the cover (plus the floes still drifting to it) is short
+                    transit = act & (x[:, 0] < ext.edge_x) if np.isfinite(ext.edge_x) else act
+                    extra = transit.sum() * math.pi * rho ** 2 / (c.channel.width * 0.8)
+                    long_enough = np.isfinite(ext.edge_x) and ext.edge_x - extra <= c.cover_target_x + 0.25
+                    st.feeding = bool(self.waiting) and not long_enough
+                at_rest = current_on and speed < c.run.rest_speed
+                st.rest_since = (st.rest_since if st.rest_since is not None else t) if at_rest else None
+                rested = st.rest_since is not None and t - st.rest_since >= c.run.rest_hold - 1e-9
+                if st.phase == 1 and ((current_on and not st.feeding and rested) or t >= t_end1):
+                    self._end_phase1(t, s, ext)
+                    t_max = t + c.run.phase2_max
+                elif st.phase == 2:
+                    if st.passed >= c.run.fail_fraction * st.fed:
+                        st.stop_reason = "boom failed"
+                        break
+                    if rested and t - st.phase1_end >= c.run.average:
+                        st.stop_reason = "at rest"
+                        break
+                    if t >= t_max - 1e-9:
+                        st.stop_reason = "phase2_max reached (not at rest)"
+                        break
+        except BaseException:
+            self.writer.close(dict(stop_reason="error", sim_time_s=sim.time))
+            if self.progress:
+                sys.stderr.write("\n")
+            raise
+        if self.progress:
+            sys.stderr.write("\n")
+        return self._finish()
+
+    def _end_phase1(self, t, s, ext):
+        c, sim, st = self.case, self.sim, self.st
+        act = s["active"] & np.isin(np.arange(sim.n), self.layout.floes)
+        st.H1, probes = self.probe(s["x"][act], s["normal"][act], ext)
+        st.H1_points = int(np.isfinite(probes["thickness"]).sum())
+        st.cover1 = ext
+        self.writer.add_snapshot(t, 1, "end of phase 1", s, sim.contacts(), probes)
+        sim.set_plane_active("barrier", False)
+        sim.set_water(cd=c.water.cd2, vw=c.water.vw2)
+        st.phase = 2
+        st.feeding = False
+        st.phase1_end = t
+        st.rest_since = None
+
+    def _finish(self) -> dict:
+        c, sim, st, lay = self.case, self.sim, self.st, self.layout
+        s = sim.state()
+        act = s["active"] & np.isin(np.arange(sim.n), lay.floes)
+        ext = cover_extent(s["x"][act], lay.R1 + lay.R2, c.channel.width)
+        H2, probes = self.probe(s["x"][act], s["normal"][act], ext)
+        self.writer.add_snapshot(sim.time, st.phase, "end of run", s, sim.contacts(), probes)
+        rows = st.rows
+        t = np.array([r["time"] for r in rows])
+        last = t >= t[-1] - c.run.average + 1e-9
+        mean = lambda k: float(np.mean([r[k] for r, keep in zip(rows, last) if keep]))  # noqa: E731
+        boom, wall, drag = mean("boom_force"), mean("wall_force"), mean("drag_force")
+        barrier, other = mean("barrier_force"), mean("other_force")
+        e = sim.energy()
+        held = st.phase == 2 and st.passed < c.run.fail_fraction * st.fed
+        summary = dict(
+            scene=c.name, seed=c.seed, walls=c.channel.walls,
+            cd1=c.water.cd1, vw1_m_s=c.water.vw1, cd2=c.water.cd2, vw2_m_s=c.water.vw2,
+            boom_force_N=boom, wall_force_N=wall, barrier_force_N=barrier, bed_inlet_force_N=other,
+            under_ice_drag_N=drag,
+            force_balance_error=abs(boom + wall + barrier + other - drag) / abs(drag) if drag else float("nan"),
+            forces_averaged_over_s=float(t[-1] - t[last][0] + c.output.series_interval),
+            H1_m=st.H1, H2_m=H2, H1_probe_hits=st.H1_points, H2_probe_hits=int(np.isfinite(probes["thickness"]).sum()),
+            length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
+            phase1_length_m=getattr(st, "cover1", ext).length_m if st.phase1_end else float("nan"),
+            floe_count=int(act.sum()), floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
+            boom_held=bool(held), stop_reason=st.stop_reason, phase1_end_s=st.phase1_end,
+            energy_balance_error=e.balance_error, sim_time_s=sim.time,
+            wall_time_s=time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
+            rebuilds=sim.rebuild_count)
+        self.writer.close(summary)
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        try:
+            from .plots import plot_forces
+            plot_forces(self.out / "run.h5", self.out / "forces.png", title=c.name)
+        except ImportError:                         # matplotlib missing: the data are in run.h5
+            pass
+        return summary
+
+    def _progress(self, t, t_max, floes):
+        if not self.progress:
+            return
+        el = time.perf_counter() - self.t_wall0
+        rate = t / el if el > 0 else 0.0
+        eta = (t_max - t) / rate if rate > 0 else float("inf")
+        sys.stderr.write(f"\r  phase {self.st.phase}  t = {t:7.1f} s  floes {floes:5d}  "
+                         f"{rate:6.3f} sim-s/s  ETA <= {eta / 60:6.1f} min ")
+        sys.stderr.flush()
+
+
+def run_case(case: Case, out, scene_text: str = "", progress: bool = True) -> dict:
+    """Run a validated case; write out/run.h5, out/summary.json, out/forces.png."""
+    return FlumeRun(case, Path(out), scene_text, progress).run()
+
+
+def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True) -> dict:
+    case = load_case(path, overrides)
+    return run_case(case, out, Path(path).read_text(), progress)
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """["numerics.dt=2e-3", "seed=3"] -> {"numerics.dt": 0.002, "seed": 3} (TOML values)."""
+    import tomllib
+    out = {}
+    for it in items or []:
+        key, sep, val = it.partition("=")
+        if not sep or not key.strip():
+            raise SceneError("--set", it, "KEY=VALUE, e.g. numerics.dt=2e-3")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {val.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = val.strip()
+    return out

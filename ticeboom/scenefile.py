@@ -1,0 +1,288 @@
+"""Scene files: the CRREL flume cases as readable TOML, validated on load.
+
+A scene file has a few top-level keys (name, description, seed) and one
+table per part of the case. Every key has a default (the paper's value
+where the paper gives one), so a file only states what differs. Unknown
+tables or keys, wrong types and values out of range raise SceneError
+naming the file, the key, the value and what is allowed. SI units.
+
+    name = "crrel_rough_q043"
+    seed = 1
+    [channel]   length, width, depth, boom_x, barrier_upstream, cover_upstream,
+                walls ("rough" | "smooth"), cylinder_spacing, cylinder_diameter, cylinder_top
+    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length
+    [ice]       diameter, thickness, max_floes
+    [friction]  ice_flat, ice_edge, boom, wall (default: 1.0 rough, 0.1 smooth)
+    [boom]      segments, segment_length, segment_diameter, density, sag, end_link,
+                cable_stiffness, cable_damping
+    [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing
+    [run]       phase1_max, phase2_max, rest_speed, rest_hold, average, fail_fraction, settle
+    [numerics]  dt, skin, max_neighbours, threads
+    [output]    series_interval, snapshot_interval, probes, probe_diameter
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SceneError
+
+
+@dataclass(frozen=True)
+class Channel:
+    """The flume (Table 3, SPEC "The CRREL flume scene") [m]."""
+    length: float = 36.6
+    width: float = 1.95
+    depth: float = 0.173
+    boom_x: float = 26.7                  # anchors of the boom (x* = 13.7)
+    barrier_upstream: float = 6.7         # temporary barrier, upstream of the boom
+    cover_upstream: float = 24.0          # Phase 1 ends when the cover reaches this far upstream of the boom
+    walls: str = "rough"
+    cylinder_spacing: float = 0.21        # 1.5 d
+    cylinder_diameter: float = 0.14       # the floe diameter
+    cylinder_top: float = 0.05            # above the water surface
+
+
+@dataclass(frozen=True)
+class Water:
+    """Drag coefficients [-] and water speeds [m/s] of Table 4, per phase."""
+    cd1: float = 0.039
+    vw1: float = 0.141
+    cd2: float = 0.053
+    vw2: float = 0.153
+    area: str = "section"
+    section_length: float = 1.0
+
+
+@dataclass(frozen=True)
+class Ice:
+    """Floes: disk-shaped, d = 140 mm, h = 15 mm (Table 3) [m]."""
+    diameter: float = 0.14
+    thickness: float = 0.015
+    max_floes: int = 6000                 # size of the floe pool (the feed draws from it)
+
+
+@dataclass(frozen=True)
+class FrictionTable:
+    """Coulomb coefficients [-] (Table 3). wall < 0: 1.0 rough, 0.1 smooth."""
+    ice_flat: float = 0.35
+    ice_edge: float = 0.9
+    boom: float = 0.9
+    wall: float = -1.0
+
+
+@dataclass(frozen=True)
+class Boom:
+    """Seven floating wooden logs on a tension-only span cable."""
+    segments: int = 7
+    segment_length: float = 0.305         # m
+    segment_diameter: float = 0.028       # m
+    density: float = 550.0                # kg/m^3 (assumed: dry pine)
+    sag: float = 0.43                     # m, downstream, at rest (logs 1 cm apart: about 0.43)
+    end_link: float = 0.02                # m, cable from the anchor to the first log
+    cable_stiffness: float = 4000.0       # N/m per link
+    cable_damping: float = 5.0            # N s/m per link
+
+
+@dataclass(frozen=True)
+class Feed:
+    """How ice enters. feed: floes enter at x at water speed (the paper);
+    prefill: a loose layer is placed behind the barrier first, then the
+    feed tops it up (faster)."""
+    start: str = "feed"
+    rate: float = 40.0                    # floes/s at most
+    x: float = 0.3                        # m, entry line
+    interval: float = 0.25                # s between feed events
+    prefill_spacing: float = 0.146        # m, hexagonal pitch of the prefill layer
+
+
+@dataclass(frozen=True)
+class Run:
+    """Phases and stopping rules [s, m/s]."""
+    phase1_max: float = 400.0             # Phase 1 stops here even if the cover is short
+    phase2_max: float = 250.0
+    rest_speed: float = 0.002             # mean floe speed below which the ice is at rest
+    rest_hold: float = 5.0                # ... for this long
+    average: float = 5.0                  # equilibrium forces: mean over the last `average` s
+    fail_fraction: float = 0.1            # the boom failed when this fraction of the floes has passed it
+    settle: float = 1.0                   # s of still water before the current starts
+
+
+@dataclass(frozen=True)
+class NumericsTable:
+    dt: float = 1e-3
+    skin: float = 0.012                   # m: drifting ice moves 0.2 mm a step; a wide skin means few rebuilds
+    max_neighbours: int = 32
+    threads: int = 0                      # 0: Taichi's default
+
+
+@dataclass(frozen=True)
+class Output:
+    series_interval: float = 0.1          # s between time-series rows
+    snapshot_interval: float = 5.0        # s between body snapshots
+    probes: int = 1000                    # thickness probe points
+    probe_diameter: float = 0.03          # m
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str = "case"
+    description: str = ""
+    seed: int = 1
+    channel: Channel = field(default_factory=Channel)
+    water: Water = field(default_factory=Water)
+    ice: Ice = field(default_factory=Ice)
+    friction: FrictionTable = field(default_factory=FrictionTable)
+    boom: Boom = field(default_factory=Boom)
+    feed: Feed = field(default_factory=Feed)
+    run: Run = field(default_factory=Run)
+    numerics: NumericsTable = field(default_factory=NumericsTable)
+    output: Output = field(default_factory=Output)
+
+    @property
+    def wall_friction(self) -> float:
+        if self.friction.wall >= 0:
+            return self.friction.wall
+        return 1.0 if self.channel.walls == "rough" else 0.1
+
+    @property
+    def barrier_x(self) -> float:
+        return self.channel.boom_x - self.channel.barrier_upstream
+
+    @property
+    def cover_target_x(self) -> float:
+        return self.channel.boom_x - self.channel.cover_upstream
+
+
+TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTable, "boom": Boom,
+          "feed": Feed, "run": Run, "numerics": NumericsTable, "output": Output}
+
+# (test, what is allowed); keys not listed must be > 0
+CHOICES = {"channel.walls": ("rough", "smooth"), "water.area": ("section", "covered"),
+           "feed.start": ("feed", "prefill")}
+RULES = {
+    "channel.cylinder_top": (lambda v: v >= 0, ">= 0 m"),
+    "water.cd1": (lambda v: v >= 0, ">= 0"), "water.cd2": (lambda v: v >= 0, ">= 0"),
+    "water.vw1": (lambda v: v >= 0, ">= 0 m/s (along +x)"), "water.vw2": (lambda v: v >= 0, ">= 0 m/s (along +x)"),
+    "friction.ice_flat": (lambda v: v >= 0, ">= 0"), "friction.ice_edge": (lambda v: v >= 0, ">= 0"),
+    "friction.boom": (lambda v: v >= 0, ">= 0"),
+    "friction.wall": (lambda v: v >= 0 or v == -1.0, ">= 0, or -1 for the wall type's default"),
+    "boom.segments": (lambda v: 1 <= v <= 50, "1 to 50 logs"),
+    "boom.cable_damping": (lambda v: v >= 0, ">= 0 N s/m"),
+    "boom.end_link": (lambda v: v >= 0, ">= 0 m"),
+    "feed.x": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
+    "run.fail_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
+    "run.settle": (lambda v: v >= 0, ">= 0 s"),
+    "numerics.threads": (lambda v: v >= 0, ">= 0 (0: default)"),
+    "ice.max_floes": (lambda v: 1 <= v <= 200_000, "1 to 200000"),
+    "output.probes": (lambda v: 0 <= v <= 1_000_000, "0 to 1e6"),
+    "numerics.max_neighbours": (lambda v: 4 <= v <= 256, "4 to 256"),
+}
+
+
+def _check_value(key, value, typ, source):
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(key, value, "a number", source)
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise SceneError(key, value, "a finite number", source)
+    elif typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(key, value, "an integer", source)
+    elif typ is str:
+        if not isinstance(value, str):
+            raise SceneError(key, value, "a string", source)
+    if key in CHOICES:
+        if value not in CHOICES[key]:
+            raise SceneError(key, value, "one of " + ", ".join(repr(c) for c in CHOICES[key]), source)
+    elif key in RULES:
+        ok, allowed = RULES[key]
+        if not ok(value):
+            raise SceneError(key, value, allowed, source)
+    elif typ in (int, float) and not value > 0:
+        raise SceneError(key, value, "> 0", source)
+    return value
+
+
+def _types(cls):
+    return {f.name: {"float": float, "int": int, "str": str}[f.type] for f in dataclasses.fields(cls)
+            if f.type in ("float", "int", "str")}
+
+
+def case_from_dict(d: dict, source: str | None = None) -> Case:
+    """Validate a parsed scene (dict of tables) and return the Case."""
+    if not isinstance(d, dict):
+        raise SceneError("scene", type(d).__name__, "a table of keys", source)
+    top = _types(Case)
+    kw = {}
+    for key, value in d.items():
+        if key in TABLES:
+            if not isinstance(value, dict):
+                raise SceneError(key, value, f"a table [{key}]", source)
+            types = _types(TABLES[key])
+            sub = {}
+            for k, v in value.items():
+                if k not in types:
+                    raise SceneError(f"{key}.{k}", v, "a known key: " + ", ".join(types), source)
+                sub[k] = _check_value(f"{key}.{k}", v, types[k], source)
+            kw[key] = TABLES[key](**sub)
+        elif key in top:
+            kw[key] = _check_value(key, value, top[key], source) if key != "seed" else _seed(value, source)
+        else:
+            raise SceneError(key, value, "a known key or table: " + ", ".join(list(top) + list(TABLES)), source)
+    case = Case(**kw)
+    _check_case(case, source)
+    return case
+
+
+def _seed(value, source):
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise SceneError("seed", value, "an integer >= 0", source)
+    return value
+
+
+def _check_case(c: Case, source):
+    ch = c.channel
+    if not 0 < c.barrier_x < ch.boom_x < ch.length:
+        raise SceneError("channel.barrier_upstream", ch.barrier_upstream,
+                         f"0 < boom_x - barrier_upstream < boom_x < length (boom_x = {ch.boom_x}, length = {ch.length})",
+                         source)
+    if not c.feed.x < c.cover_target_x < c.barrier_x:
+        raise SceneError("channel.cover_upstream", ch.cover_upstream,
+                         f"feed.x < boom_x - cover_upstream < the barrier at {c.barrier_x:.3g} m", source)
+    if not c.ice.thickness < c.ice.diameter:
+        raise SceneError("ice.thickness", c.ice.thickness, f"< ice.diameter = {c.ice.diameter}", source)
+    if not c.ice.thickness < ch.depth:
+        raise SceneError("ice.thickness", c.ice.thickness, f"< channel.depth = {ch.depth}", source)
+    if c.feed.prefill_spacing < c.ice.diameter:
+        raise SceneError("feed.prefill_spacing", c.feed.prefill_spacing,
+                         f">= ice.diameter = {c.ice.diameter} (floes must not overlap)", source)
+    if c.run.average > c.run.phase2_max:
+        raise SceneError("run.average", c.run.average, f"<= run.phase2_max = {c.run.phase2_max}", source)
+
+
+def load_case(path, overrides: dict | None = None) -> Case:
+    """Read and validate a scene file; overrides {"table.key": value} replace
+    values (e.g. {"seed": 3, "numerics.dt": 2e-3}) before validation."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError("scene", str(path), "an existing .toml scene file")
+    try:
+        d = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError("scene", str(path), f"valid TOML ({e})") from None
+    for key, value in (overrides or {}).items():
+        tab, _, k = key.rpartition(".")
+        if tab:
+            d.setdefault(tab, {})[k] = value
+        else:
+            d[k] = value
+    return case_from_dict(d, source=str(path))
+
+
+def case_to_dict(c: Case) -> dict:
+    """The case as plain tables (for the run file and summary)."""
+    return dataclasses.asdict(c)

@@ -1,0 +1,122 @@
+"""`ticeboom table4`: run the paper's flume cases (seeds as replicates) and
+write docs/results/table4.csv and table4.md beside the paper's rows.
+
+Each run goes to RUNS/<case>/seed<k>/ (run.h5, summary.json, forces.png);
+a run whose summary.json exists is not repeated, so the command can be
+resumed, and --collect-only only rebuilds the table.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .paper_data import table4_row
+from .scenefile import load_case
+
+COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
+           "replicates", "boom_held", "dt", "wall_time_s", "sim_time_s", "force_balance_error",
+           "energy_balance_error", "floes", "start", "stop_reason"]
+UNITS = dict(discharge="m^3/s", Vw1="m/s", Vw2="m/s", F_boom="N", F_wall="N", H1="m", H2="m", length="m", dt="s",
+             wall_time_s="s", sim_time_s="s")
+
+
+def discharge_of(name: str) -> float:
+    """crrel_rough_q043 -> 0.043."""
+    return int(name.rsplit("_q", 1)[1]) / 1000.0
+
+
+def our_row(case, summaries: list[dict]) -> dict:
+    """Mean over replicates (runs where the boom held, if any held; all otherwise)."""
+    held = [s for s in summaries if s["boom_held"]]
+    use = held or summaries
+    m = lambda k: float(np.mean([s[k] for s in use]))  # noqa: E731
+    return dict(discharge=discharge_of(case.name), walls=case.channel.walls, source="ticeboom",
+                Cd1=case.water.cd1, Cd2=case.water.cd2, Vw1=case.water.vw1, Vw2=case.water.vw2,
+                F_boom=m("boom_force_N"), F_wall=m("wall_force_N"), H1=m("H1_m"), H2=m("H2_m"),
+                length=m("length_m"), replicates=len(use), boom_held=f"{len(held)}/{len(summaries)}",
+                dt=summaries[0]["dt_s"], wall_time_s=m("wall_time_s"), sim_time_s=m("sim_time_s"),
+                force_balance_error=m("force_balance_error"), energy_balance_error=m("energy_balance_error"),
+                floes=m("floe_count"), start=case.feed.start,
+                stop_reason="; ".join(sorted({s["stop_reason"] for s in summaries})))
+
+
+def collect(scenes: Path, cases: list[str], seeds: list[int], runs: Path, overrides: dict) -> list[dict]:
+    rows = []
+    for name in cases:
+        case = load_case(scenes / f"{name}.toml", overrides)
+        q = discharge_of(name)
+        for src in ("experiment", "paper_simulation"):
+            r = table4_row(q, case.channel.walls, src)
+            if r is not None:
+                rows.append(dict(r))
+        summ = []
+        for seed in seeds:
+            p = runs / name / f"seed{seed}" / "summary.json"
+            if p.is_file():
+                summ.append(json.loads(p.read_text()))
+        if summ:
+            rows.append(our_row(case, summ))
+    return rows
+
+
+def write_table(rows: list[dict], out: Path, command: str):
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "table4.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    lines = ["# Table 4: experiments, the paper's simulations and ticeboom", "",
+             f"Produced by `{command}` (units: N, mm, m; relative differences against the "
+             "paper's simulated row).", "",
+             "| Q (m^3/s) | walls | source | Cd1 | Cd2 | Vw1 | Vw2 | F_boom | F_wall | H1 (mm) | H2 (mm) | length (m) | "
+             "held | runs | dt (s) | wall time (min) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ref = table4_row(r["discharge"], r["walls"], "paper_simulation") if r["source"] == "ticeboom" else None
+
+        def cell(k, scale=1.0, fmt="{:.1f}"):
+            v = r.get(k)
+            if v is None or (isinstance(v, float) and not np.isfinite(v)):
+                return "—"
+            s = fmt.format(v * scale)
+            if ref is not None and ref.get(k):
+                s += f" ({100 * (v - ref[k]) / ref[k]:+.0f} %)"
+            return s
+        lines.append("| " + " | ".join([
+            f"{r['discharge']:.3f}", r["walls"], r["source"], f"{r['Cd1']:.3f}", f"{r['Cd2']:.3f}",
+            f"{r['Vw1']:.3f}", f"{r['Vw2']:.3f}", cell("F_boom"), cell("F_wall"), cell("H1", 1e3, "{:.0f}"),
+            cell("H2", 1e3, "{:.0f}"), cell("length"), str(r.get("boom_held", "")),
+            str(r.get("replicates", "")), str(r.get("dt", "")),
+            f"{r['wall_time_s'] / 60:.0f}" if "wall_time_s" in r else ""]) + " |")
+    (out / "table4.md").write_text("\n".join(lines) + "\n")
+
+
+def main(args) -> int:
+    from . import init
+    from .run import parse_overrides, run_scene_file
+    scenes = Path(args.scenes)
+    cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
+    over = parse_overrides(args.set)
+    runs = Path(args.runs)
+    if not args.collect_only:
+        for name in cases:
+            load_case(scenes / f"{name}.toml", over)          # validate all before running any
+        init(args.arch, threads=args.threads)
+        for name in cases:
+            for seed in args.seeds:
+                out = runs / name / f"seed{seed}"
+                if (out / "summary.json").is_file():
+                    continue
+                if not args.quiet:
+                    sys.stderr.write(f"{name} seed {seed}\n")
+                run_scene_file(scenes / f"{name}.toml", out, {**over, "seed": seed}, progress=not args.quiet)
+    rows = collect(scenes, cases, args.seeds, runs, over)
+    cmd = "ticeboom table4 " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "ticeboom table4"
+    write_table(rows, Path(args.out), cmd)
+    print((Path(args.out) / "table4.md").read_text())
+    return 0
