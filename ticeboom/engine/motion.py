@@ -9,6 +9,8 @@ I dw/dt = T - w x (I w), by the predictor-corrector of Walton & Braun (1993),
 and the unit quaternion advanced by central differences (Evans & Murad 1977):
 q^{n+1} = q^n + dt qdot(q^{n+1/2}, w^{n+1/2}), renormalised. The EXPONENTIAL
 scheme replaces the quaternion step by the exact map q^n (x) exp(dt w/2).
+A roll-locked body (a boom log held by its cable connections) keeps zero
+spin about its own axis (body z): a kinematic constraint that does no work.
 """
 import taichi as ti
 
