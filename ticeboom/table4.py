@@ -60,6 +60,10 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: Path, overri
                 summ.append(json.loads(p.read_text()))
         if summ:
             rows.append(our_row(case, summ))
+        else:
+            rows.append(dict(discharge=q, walls=case.channel.walls, source="ticeboom", Cd1=case.water.cd1,
+                             Cd2=case.water.cd2, Vw1=case.water.vw1, Vw2=case.water.vw2, replicates=0,
+                             boom_held="not run", stop_reason="not run"))
     return rows
 
 
@@ -79,7 +83,7 @@ def write_table(rows: list[dict], out: Path, command: str):
     for r in rows:
         ref = table4_row(r["discharge"], r["walls"], "paper_simulation") if r["source"] == "ticeboom" else None
 
-        def cell(k, scale=1.0, fmt="{:.1f}"):
+        def cell(k, scale=1.0, fmt="{:.1f}", r=r, ref=ref):
             v = r.get(k)
             if v is None or (isinstance(v, float) and not np.isfinite(v)):
                 return "—"
