@@ -40,6 +40,13 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _backend_args(p):
+    """--arch, --threads, --quiet: shared by the commands that run Taichi."""
+    p.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--quiet", action="store_true")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="ticeboom", description="3-D DEM of river ice booms (Hopkins & Tuthill 2002)")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -48,18 +55,14 @@ def main(argv=None) -> int:
     d.add_argument("--floes", type=int, default=300)
     d.add_argument("--seconds", type=float, default=15.0, help="simulated time [s]")
     d.add_argument("--seed", type=int, default=1)
-    d.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
-    d.add_argument("--threads", type=int, default=None)
-    d.add_argument("--quiet", action="store_true")
+    _backend_args(d)
     d.set_defaults(func=_demo)
     r = sub.add_parser("run", help="run a scene file (e.g. scenes/quick_rough.toml): run.h5, summary.json, forces.png")
     r.add_argument("scene", help="scene file (.toml)")
     r.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene value, e.g. --set seed=2 --set numerics.dt=2e-3")
-    r.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
-    r.add_argument("--threads", type=int, default=None)
-    r.add_argument("--quiet", action="store_true")
+    _backend_args(r)
     r.set_defaults(func=_run)
     t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
     t4.add_argument("--scenes", default="scenes", help="folder with crrel_*.toml (default scenes)")
@@ -70,9 +73,7 @@ def main(argv=None) -> int:
     t4.add_argument("--set", action="append", metavar="KEY=VALUE", help="override values in every case")
     t4.add_argument("--collect-only", action="store_true",
                     help="do not run: build the table from the summaries already in --runs")
-    t4.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
-    t4.add_argument("--threads", type=int, default=None)
-    t4.add_argument("--quiet", action="store_true")
+    _backend_args(t4)
     t4.set_defaults(func=_table4)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")

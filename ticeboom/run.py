@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import SceneError
 from .flume import build_flume, wall_margin
-from .measure import cover_extent, probe_points, probe_thickness
+from .measure import CoverExtent, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
 from .scenefile import Case, case_to_dict, load_case
 
@@ -62,6 +62,7 @@ class RunState:
     stop_reason: str = ""
     H1: float = float("nan")
     H1_points: int = 0
+    cover1: CoverExtent | None = None      # the cover at the end of Phase 1
     rows: list = field(default_factory=list)
 
 
@@ -81,6 +82,8 @@ class FlumeRun:
                            walls=[names.index(n) for n in lay.wall_names],
                            barrier=names.index("barrier"),
                            other=[names.index(n) for n in ("bed", "inlet")])
+        self.floe_mask = np.zeros(self.sim.n, bool)            # floes, not boom logs
+        self.floe_mask[lay.floes] = True
         self.waiting = list(lay.floes[lay.prefilled:][::-1])     # pop() gives the lowest index
         self.st = RunState(fed=lay.prefilled)
         self.dt = case.numerics.dt
@@ -130,8 +133,7 @@ class FlumeRun:
 
     def remove_outflow(self, x: np.ndarray, act: np.ndarray):
         """Floes past the end of the channel leave over the weir."""
-        gone = np.flatnonzero(act & (x[:, 0] > self.case.channel.length - 0.05))
-        gone = gone[np.isin(gone, self.layout.floes)]
+        gone = np.flatnonzero(act & self.floe_mask & (x[:, 0] > self.case.channel.length - 0.05))
         if len(gone):
             self.sim.deactivate(gone)
             self.st.removed += len(gone)
@@ -156,8 +158,7 @@ class FlumeRun:
     # ------------------------------------------------------------ loop
     def run(self) -> dict:
         c, sim, st, lay = self.case, self.sim, self.st, self.layout
-        floe_mask = np.zeros(sim.n, bool)
-        floe_mask[lay.floes] = True
+        floe_mask = self.floe_mask
         rho = lay.R1 + lay.R2
         sim.set_water(cd=c.water.cd1, vw=0.0)
         t_end1 = c.run.settle + c.run.phase1_max
@@ -227,7 +228,7 @@ class FlumeRun:
 
     def _end_phase1(self, t, s, ext):
         c, sim, st = self.case, self.sim, self.st
-        act = s["active"] & np.isin(np.arange(sim.n), self.layout.floes)
+        act = s["active"] & self.floe_mask
         st.H1, probes = self.probe(s["x"][act], s["normal"][act], ext)
         st.H1_points = int(np.isfinite(probes["thickness"]).sum())
         st.cover1 = ext
@@ -242,7 +243,7 @@ class FlumeRun:
     def _finish(self) -> dict:
         c, sim, st, lay = self.case, self.sim, self.st, self.layout
         s = sim.state()
-        act = s["active"] & np.isin(np.arange(sim.n), lay.floes)
+        act = s["active"] & self.floe_mask
         ext = cover_extent(s["x"][act], lay.R1 + lay.R2, c.channel.width)
         H2, probes = self.probe(s["x"][act], s["normal"][act], ext)
         self.writer.add_snapshot(sim.time, st.phase, "end of run", s, sim.contacts(), probes)
@@ -263,7 +264,7 @@ class FlumeRun:
             forces_averaged_over_s=float(t[-1] - t[last][0] + c.output.series_interval),
             H1_m=st.H1, H2_m=H2, H1_probe_hits=st.H1_points, H2_probe_hits=int(np.isfinite(probes["thickness"]).sum()),
             length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
-            phase1_length_m=getattr(st, "cover1", ext).length_m if st.phase1_end else float("nan"),
+            phase1_length_m=st.cover1.length_m if st.cover1 else float("nan"),
             floe_count=int(act.sum()), floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
             boom_held=bool(held), stop_reason=st.stop_reason, phase1_end_s=st.phase1_end,
             energy_balance_error=e.balance_error, sim_time_s=sim.time,

@@ -507,23 +507,15 @@ class Simulation:
 
     def _host_buoyancy_energy(self, idx, x, normal):
         """-rho_w g V_sub z_b [J] for bodies idx at x with unit normals, from
-        the same tables and bilinear interpolation as the kernel."""
+        the same tables (BuoyancyTable.lookup: the kernel's bilinear rule)."""
         out = np.zeros(len(idx))
         if not self.has_buoyancy:
             return out
         rho, g = self.scene.water.rho, -self.scene.gravity[2]
+        nz = np.minimum(np.abs(normal[:, 2]), 1.0)          # the kernel flips a floe upside down
         for k, i in enumerate(idx):
-            t = self._tables[self._body_shape[i]]
-            nz = abs(normal[k, 2])
-            tilt = np.arccos(min(nz, 1.0))
-            fz = np.clip((x[k, 2] - t.zc[0]) / (t.zc[1] - t.zc[0]), 0, len(t.zc) - 1)
-            ft = np.clip(tilt / (t.tilt[1] - t.tilt[0]), 0, len(t.tilt) - 1)
-            iz, it = min(int(fz), len(t.zc) - 2), min(int(ft), len(t.tilt) - 2)
-            az, at = fz - iz, ft - it
-            lerp = lambda a: ((1 - az) * (1 - at) * a[iz, it] + az * (1 - at) * a[iz + 1, it]  # noqa: E731
-                              + (1 - az) * at * a[iz, it + 1] + az * at * a[iz + 1, it + 1])
-            vsub, bt, bn = lerp(t.volume), lerp(t.b_t), lerp(t.b_n)
-            zb = x[k, 2] - bt * np.sqrt(max(0.0, 1 - nz * nz)) + bn * nz
+            vsub, bt, bn = self._tables[self._body_shape[i]].lookup(x[k, 2], np.arccos(nz[k]))
+            zb = x[k, 2] - bt * np.sqrt(1.0 - nz[k] ** 2) + bn * nz[k]
             out[k] = -rho * g * vsub * zb
         return out
 
