@@ -218,3 +218,36 @@ def test_build_flume_counts_walls_and_cylinders():
     assert n_cyl > 2 * int(6.0 / 0.21) - 12 and lay.prefilled > 80
     sb2, lay2 = build_flume(case_from_dict(short_flume("smooth")))
     assert lay2.wall_names == ["wall_left", "wall_right"]
+
+
+def test_section_force_counts_only_contacts_that_cross_the_section():
+    from ticeboom.jamtheory import section_force
+    x = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
+    pi, pj = np.array([0, 1]), np.array([1, 2])
+    pf = np.array([[-2.0, 0.3, 0], [-5.0, 0, 0]])     # force on i from j: pushing i upstream (compression)
+    assert section_force(x, pi, pj, pf, 0.05) == pytest.approx(2.0)
+    assert section_force(x, pi, pj, pf, 0.15) == pytest.approx(5.0)
+    assert section_force(x, pi, pj, pf, 0.5) == 0.0
+    assert section_force(x, pj, pi, -pf, 0.15) == pytest.approx(5.0)   # either owner order
+
+
+def test_eq7_limits():
+    from ticeboom.jamtheory import eq7
+    mu1 = 0.375
+    assert eq7(np.log(10) / (2 * mu1), mu1) == pytest.approx(0.9 / (2 * mu1))
+    assert eq7(1e3, mu1) == pytest.approx(1 / (2 * mu1)) and eq7(0.0, mu1) == 0.0
+
+
+@pytest.mark.slow
+def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
+    from ticeboom.jamtheory import analyze_run
+    s, d = short_runs["rough"]
+    j = analyze_run(d, tmp_path)
+    assert 0 < j.K1 < 2 and 0 < j.mu < 2
+    assert j.mu1 == pytest.approx(j.K1 * j.mu, rel=1e-12)
+    assert j.x_max_star == pytest.approx(np.log(10) / (2 * j.mu1))
+    # at rest the integrated drag minus wall shear at the head is the boom's load
+    end = j.fig8_f_star[-1] * j.tau_Pa * j.width_m ** 2
+    assert end == pytest.approx(s["boom_force_N"], rel=0.15)
+    assert len(j.fig9_H_m) >= 3 and all(0 < h < 0.06 for h in j.fig9_H_m)
+    assert (tmp_path / "fig8.png").stat().st_size > 10_000 and (tmp_path / "jam_theory.json").is_file()

@@ -1,4 +1,4 @@
-"""Command line: `ticeboom demo`, `ticeboom run`, `ticeboom table4`, `ticeboom bench`."""
+"""Command line: `ticeboom demo`, `run`, `table4`, `analyze`, `table5`, `bench`."""
 import argparse
 import json
 import sys
@@ -33,6 +33,19 @@ def _run(args) -> int:
 def _table4(args) -> int:
     from .table4 import main as table4_main
     return table4_main(args)
+
+
+def _analyze(args) -> int:
+    from .jamtheory import analyze_run
+    j = analyze_run(args.run, args.out)
+    print(json.dumps({k: getattr(j, k) for k in ("K1", "mu", "mu1", "f_max_star", "x_max_star", "tau_Pa",
+                                                 "edge_x_m", "head_x_m")}, indent=1))
+    return 0
+
+
+def _table5(args) -> int:
+    from .jamtheory import table5_main
+    return table5_main(args)
 
 
 def _bench(args) -> int:
@@ -75,6 +88,14 @@ def main(argv=None) -> int:
                     help="do not run: build the table from the summaries already in --runs")
     _backend_args(t4)
     t4.set_defaults(func=_table4)
+    a = sub.add_parser("analyze", help="ice-jam theory of a finished run: jam_theory.json, fig8.png, fig9.png")
+    a.add_argument("run", help="run folder (or its run.h5)")
+    a.add_argument("--out", default=None, help="output folder (default: the run folder)")
+    a.set_defaults(func=_analyze)
+    t5 = sub.add_parser("table5", help="jam theory of the runs in --runs beside the paper's Table 5")
+    t5.add_argument("--runs", default="runs/table4")
+    t5.add_argument("--out", default="docs/results")
+    t5.set_defaults(func=_table5)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")
     b.add_argument("--sizes", type=int, nargs="+", default=[4000, 16000])
