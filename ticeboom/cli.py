@@ -81,7 +81,8 @@ def main(argv=None) -> int:
     t4.add_argument("--scenes", default="scenes", help="folder with crrel_*.toml (default scenes)")
     t4.add_argument("--cases", nargs="+", default=None, help="case names (default: all crrel_* files)")
     t4.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="replicates (default 1 2 3)")
-    t4.add_argument("--runs", default="runs/table4", help="folder for the runs (default runs/table4)")
+    t4.add_argument("--runs", nargs="+", default=["runs/table4"],
+                    help="folder(s) of runs: new runs go to the first; each folder gives its own rows")
     t4.add_argument("--out", default="docs/results", help="where table4.csv/.md go (default docs/results)")
     t4.add_argument("--set", action="append", metavar="KEY=VALUE", help="override values in every case")
     t4.add_argument("--collect-only", action="store_true",

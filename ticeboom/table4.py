@@ -44,7 +44,9 @@ def our_row(case, summaries: list[dict]) -> dict:
                 stop_reason="; ".join(sorted({s["stop_reason"] for s in summaries})))
 
 
-def collect(scenes: Path, cases: list[str], seeds: list[int], runs: Path, overrides: dict) -> list[dict]:
+def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], overrides: dict) -> list[dict]:
+    """Paper rows and one ticeboom row per case and runs folder (e.g. a
+    prefill set and a feed set), or a "not run" row."""
     rows = []
     for name in cases:
         case = load_case(scenes / f"{name}.toml", overrides)
@@ -53,18 +55,30 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: Path, overri
             r = table4_row(q, case.channel.walls, src)
             if r is not None:
                 rows.append(dict(r))
-        summ = []
-        for seed in seeds:
-            p = runs / name / f"seed{seed}" / "summary.json"
-            if p.is_file():
-                summ.append(json.loads(p.read_text()))
-        if summ:
-            rows.append(our_row(case, summ))
-        else:
+        found = False
+        for root in runs:
+            summ = [json.loads(p.read_text()) for seed in seeds
+                    if (p := root / name / f"seed{seed}" / "summary.json").is_file()]
+            if summ:
+                row = our_row(case, summ)
+                row["start"] = _start_of(root / name, case.feed.start)
+                rows.append(row)
+                found = True
+        if not found:
             rows.append(dict(discharge=q, walls=case.channel.walls, source="ticeboom", Cd1=case.water.cd1,
                              Cd2=case.water.cd2, Vw1=case.water.vw1, Vw2=case.water.vw2, replicates=0,
                              boom_held="not run", stop_reason="not run"))
     return rows
+
+
+def _start_of(case_dir: Path, default: str) -> str:
+    """The feed start the runs of a case used (from a run.h5's parameters)."""
+    import h5py
+    for d in sorted(case_dir.glob("seed*")):
+        if (d / "run.h5").is_file():
+            with h5py.File(d / "run.h5", "r") as f:
+                return json.loads(f.attrs["case_json"])["feed"]["start"]
+    return default
 
 
 def write_table(rows: list[dict], out: Path, command: str):
@@ -78,8 +92,8 @@ def write_table(rows: list[dict], out: Path, command: str):
              f"Produced by `{command}` (units: N, mm, m; relative differences against the "
              "paper's simulated row).", "",
              "| Q (m^3/s) | walls | source | Cd1 | Cd2 | Vw1 | Vw2 | F_boom | F_wall | H1 (mm) | H2 (mm) | length (m) | "
-             "held | runs | dt (s) | wall time (min) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "held | runs | start | dt (s) | wall time (min) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ref = table4_row(r["discharge"], r["walls"], "paper_simulation") if r["source"] == "ticeboom" else None
 
@@ -95,7 +109,7 @@ def write_table(rows: list[dict], out: Path, command: str):
             f"{r['discharge']:.3f}", r["walls"], r["source"], f"{r['Cd1']:.3f}", f"{r['Cd2']:.3f}",
             f"{r['Vw1']:.3f}", f"{r['Vw2']:.3f}", cell("F_boom"), cell("F_wall"), cell("H1", 1e3, "{:.0f}"),
             cell("H2", 1e3, "{:.0f}"), cell("length"), str(r.get("boom_held", "")),
-            str(r.get("replicates", "")), str(r.get("dt", "")),
+            str(r.get("replicates", "")), str(r.get("start", "")), str(r.get("dt", "")),
             f"{r['wall_time_s'] / 60:.0f}" if "wall_time_s" in r else ""]) + " |")
     (out / "table4.md").write_text("\n".join(lines) + "\n")
 
@@ -106,14 +120,14 @@ def main(args) -> int:
     scenes = Path(args.scenes)
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)
-    runs = Path(args.runs)
+    runs = [Path(r) for r in args.runs]
     if not args.collect_only:
         for name in cases:
             load_case(scenes / f"{name}.toml", over)          # validate all before running any
         init(args.arch, threads=args.threads)
         for name in cases:
             for seed in args.seeds:
-                out = runs / name / f"seed{seed}"
+                out = runs[0] / name / f"seed{seed}"
                 if (out / "summary.json").is_file():
                     continue
                 if not args.quiet:
