@@ -1,4 +1,4 @@
-"""Command line: `ticeboom demo`, `run`, `table4`, `analyze`, `table5`, `bench`."""
+"""Command line: `ticeboom demo`, `run`, `table4`, `analyze`, `table5`, `render`, `export-vtk`, `bench`."""
 import argparse
 import json
 import sys
@@ -25,7 +25,7 @@ def _run(args) -> int:
     case = load_case(args.scene, over)                     # validate before starting Taichi
     init(args.arch, threads=args.threads or case.numerics.threads or None)
     out = Path(args.out) if args.out else Path("runs") / case.name
-    summary = run_scene_file(args.scene, out, over, progress=not args.quiet)
+    summary = run_scene_file(args.scene, out, over, progress=not args.quiet, render_final=not args.no_render)
     print(json.dumps(summary, indent=1))
     return 0
 
@@ -46,6 +46,23 @@ def _analyze(args) -> int:
 def _table5(args) -> int:
     from .jamtheory import table5_main
     return table5_main(args)
+
+
+def _render(args) -> int:
+    from .render import render_run
+    t_range = None if args.t0 is None and args.t1 is None else (args.t0 or 0.0, args.t1 if args.t1 is not None
+                                                                 else float("inf"))
+    paths = render_run(args.run, args.out, view=args.view, color_by=args.color, t_range=t_range, every=args.every,
+                       size=tuple(args.size), movie=args.movie, labels=set(args.label) if args.label else None)
+    print(f"{len(paths)} frames" + (f" in {paths[0].parent}" if paths else "") + (f"; movie {args.movie}"
+                                                                                   if args.movie else ""))
+    return 0
+
+
+def _export_vtk(args) -> int:
+    from .render import export_vtk
+    print(export_vtk(args.run, args.out))
+    return 0
 
 
 def _bench(args) -> int:
@@ -75,6 +92,7 @@ def main(argv=None) -> int:
     r.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene value, e.g. --set seed=2 --set numerics.dt=2e-3")
+    r.add_argument("--no-render", action="store_true", help="skip the final Fig. 3 frame")
     _backend_args(r)
     r.set_defaults(func=_run)
     t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
@@ -97,6 +115,23 @@ def main(argv=None) -> int:
     t5.add_argument("--runs", default="runs/table4")
     t5.add_argument("--out", default="docs/results")
     t5.set_defaults(func=_table5)
+    rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")
+    rd.add_argument("run", help="run folder (or its run.h5)")
+    rd.add_argument("--out", default=None, help="frame folder (default RUN/frames)")
+    rd.add_argument("--view", default="fig3", choices=["fig3", "plan", "side"])
+    rd.add_argument("--color", default="height", choices=["height", "speed", "load"],
+                    help="what colours the floes (load: contact forces, key snapshots only)")
+    rd.add_argument("--t0", type=float, default=None, help="first time [s]")
+    rd.add_argument("--t1", type=float, default=None, help="last time [s]")
+    rd.add_argument("--every", type=int, default=1, help="every k-th snapshot")
+    rd.add_argument("--size", type=int, nargs=2, default=[1280, 720], metavar=("W", "H"))
+    rd.add_argument("--movie", default=None, help="also write this .mp4")
+    rd.add_argument("--label", action="append", help="only snapshots with this label, e.g. 'end of run'")
+    rd.set_defaults(func=_render)
+    ev = sub.add_parser("export-vtk", help="ParaView time series (.vtp + run.pvd) of a run")
+    ev.add_argument("run")
+    ev.add_argument("--out", default=None, help="folder (default RUN/vtk)")
+    ev.set_defaults(func=_export_vtk)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")
     b.add_argument("--sizes", type=int, nargs="+", default=[4000, 16000])

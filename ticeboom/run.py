@@ -69,8 +69,10 @@ class RunState:
 class FlumeRun:
     """One run of a case. Use run_case() for the whole thing."""
 
-    def __init__(self, case: Case, out: Path, scene_text: str = "", progress: bool = True):
+    def __init__(self, case: Case, out: Path, scene_text: str = "", progress: bool = True,
+                 render_final: bool = True):
         self.case = case
+        self.render_final = render_final
         self.out = Path(out)
         self.progress = progress
         self.sb, self.layout = build_flume(case)
@@ -277,6 +279,12 @@ class FlumeRun:
             plot_forces(self.out / "run.h5", self.out / "forces.png", title=c.name)
         except ImportError:                         # matplotlib missing: the data are in run.h5
             pass
+        if self.render_final:                       # a Fig. 3 frame of the final state
+            try:
+                from .render import render_run
+                render_run(self.out, self.out / "frames", labels={"end of run"})
+            except Exception as e:                  # noqa: BLE001 - a picture must never cost the run's outputs
+                sys.stderr.write(f"ticeboom: the final frame was not rendered ({e})\n")
         return summary
 
     def _progress(self, t, t_max, floes):
@@ -290,14 +298,15 @@ class FlumeRun:
         sys.stderr.flush()
 
 
-def run_case(case: Case, out, scene_text: str = "", progress: bool = True) -> dict:
-    """Run a validated case; write out/run.h5, out/summary.json, out/forces.png."""
-    return FlumeRun(case, Path(out), scene_text, progress).run()
+def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True) -> dict:
+    """Run a validated case; write out/run.h5, out/summary.json, out/forces.png
+    and (render_final) out/frames/ with a Fig. 3 frame of the end of the run."""
+    return FlumeRun(case, Path(out), scene_text, progress, render_final).run()
 
 
-def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True) -> dict:
+def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True) -> dict:
     case = load_case(path, overrides)
-    return run_case(case, out, Path(path).read_text(), progress)
+    return run_case(case, out, Path(path).read_text(), progress, render_final)
 
 
 def parse_overrides(items: list[str]) -> dict:
