@@ -252,3 +252,28 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     assert end == pytest.approx(s["boom_force_N"], rel=0.15)
     assert len(j.fig9_H_m) >= 3 and all(0 < h < 0.06 for h in j.fig9_H_m)
     assert (tmp_path / "fig8.png").stat().st_size > 10_000 and (tmp_path / "jam_theory.json").is_file()
+
+
+def test_an_interrupted_run_still_writes_its_outputs(tmp_path, monkeypatch):
+    from ticeboom import run as run_mod
+    d = short_flume("smooth")
+    d["channel"].update(length=3.0, boom_x=2.5, barrier_upstream=0.5, cover_upstream=1.8)
+    calls = {"n": 0}
+    real = run_mod.FlumeRun.run
+
+    def interrupting(self):
+        adv = self.sim.advance
+
+        def advance(steps, loads=True):
+            calls["n"] += 1
+            if calls["n"] == 15:
+                raise KeyboardInterrupt
+            return adv(steps, loads)
+        self.sim.advance = advance
+        return real(self)
+    monkeypatch.setattr(run_mod.FlumeRun, "run", interrupting)
+    s = run_case(case_from_dict(d), tmp_path, progress=False, render_final=False)
+    assert s["stop_reason"].startswith("interrupted at t = 1.4 s")
+    assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 1400
+    with h5py.File(tmp_path / "run.h5") as f:
+        assert f["series/time"].shape[0] == 14 and "summary_json" in f.attrs

@@ -27,7 +27,7 @@ def _run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / case.name
     summary = run_scene_file(args.scene, out, over, progress=not args.quiet, render_final=not args.no_render)
     print(json.dumps(summary, indent=1))
-    return 0
+    return 130 if summary["stop_reason"].startswith("interrupted") else 0
 
 
 def _table4(args) -> int:

@@ -19,6 +19,8 @@ Stopping rules (SPEC "The CRREL flume scene"):
 * Phase 2 ends when the ice is at rest again (boom held), when a fraction
   `run.fail_fraction` of the floes has passed the boom (boom failed), or at
   `run.phase2_max` (not at rest; reported).
+* Ctrl-C (KeyboardInterrupt) also ends the run: the outputs are written from
+  the state reached, with stop_reason "interrupted at t = ...".
 
 Equilibrium forces in the summary are means over the last `run.average`
 s of the run.
@@ -219,6 +221,11 @@ class FlumeRun:
                     if t >= t_max - 1e-9:
                         st.stop_reason = "phase2_max reached (not at rest)"
                         break
+        except KeyboardInterrupt:                   # Ctrl-C: finish the outputs from the state reached
+            if not st.rows:
+                self.writer.close(dict(stop_reason="interrupted", sim_time_s=sim.time))
+                raise
+            st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest)"
         except BaseException:
             self.writer.close(dict(stop_reason="error", sim_time_s=sim.time))
             if self.progress:
