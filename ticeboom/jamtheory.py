@@ -219,7 +219,7 @@ def table5_main(args) -> int:
 
     from .paper_data import TABLE5
     runs = Path(args.runs)
-    rows = [dict(r, source="paper_simulation") for r in TABLE5]
+    rows = [dict(r, source="paper", seed="") for r in TABLE5]
     for d in sorted(runs.glob("crrel_*/seed*")):
         if not (d / "summary.json").is_file():
             continue
@@ -228,24 +228,25 @@ def table5_main(args) -> int:
             continue
         j = analyze_run(d)
         q = int(d.parent.name.rsplit("_q", 1)[1]) / 1000
-        rows.append(dict(discharge=q, walls=summ["walls"], source=f"ticeboom ({d.name})", K1=j.K1, mu=j.mu,
+        rows.append(dict(discharge=q, walls=summ["walls"], source="ticeboom", seed=summ["seed"], K1=j.K1, mu=j.mu,
                          mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star))
-    rows.sort(key=lambda r: (r["walls"], r["discharge"], r["source"] != "paper_simulation"))
+    rows.sort(key=lambda r: (r["walls"], r["discharge"], r["source"] != "paper", str(r["seed"])))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cols = ["discharge", "walls", "source", "K1", "mu", "mu1", "f_max", "x_max"]
+    cols = ["discharge", "walls", "source", "seed", "K1", "mu", "mu1", "f_max", "x_max"]
+    head = dict(zip(cols, ["discharge", "walls", "source", "seed", "K1", "mu", "mu1", "f_star_max", "x_star_max"]))
     with open(out / "table5.csv", "w", newline="") as f:
-        wr = csv.DictWriter(f, fieldnames=cols)
-        wr.writeheader()
+        wr = csv.writer(f)
+        wr.writerow([head[k] for k in cols])
         for r in rows:
-            wr.writerow({k: (f"{r[k]:.4g}" if isinstance(r[k], float) else r[k]) for k in cols})
+            wr.writerow([f"{r[k]:.4g}" if isinstance(r[k], float) else r[k] for k in cols])
     cmd = "ticeboom table5 " + " ".join(sys.argv[2:])
     lines = ["# Table 5: ice-jam theory parameters", "", f"Produced by `{cmd.strip()}` from the equilibrium "
              "snapshots of the runs (ticeboom/jamtheory.py explains each quantity).", "",
-             "| Q (m^3/s) | walls | source | K1 = f_n/f | mu = f_t/f_n | mu1 = f_t/f | f*_max | x*_max |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| Q (m^3/s) | walls | source | seed | K1 = f_n/f | mu = f_t/f_n | mu1 = f_t/f | f*_max | x*_max |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['discharge']:.3f} | {r['walls']} | {r['source']} | {r['K1']:.3f} | {r['mu']:.3f} | "
+        lines.append(f"| {r['discharge']:.3f} | {r['walls']} | {r['source']} | {r['seed']} | {r['K1']:.3f} | {r['mu']:.3f} | "
                      f"{r['mu1']:.3f} | {r['f_max']:.2f} | {r['x_max']:.2f} |")
     (out / "table5.md").write_text("\n".join(lines) + "\n")
     print((out / "table5.md").read_text())
