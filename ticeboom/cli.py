@@ -1,4 +1,4 @@
-"""Command line: `ticeboom demo`, `run`, `table4`, `analyze`, `table5`, `render`, `export-vtk`, `bench`."""
+"""Command line: `ticeboom demo`, `run`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`, `bench`."""
 import argparse
 import json
 import sys
@@ -33,6 +33,20 @@ def _run(args) -> int:
 def _table4(args) -> int:
     from .table4 import main as table4_main
     return table4_main(args)
+
+
+def _sweep(args) -> int:
+    from .sweep import main as sweep_main
+    return sweep_main(args)
+
+
+def _cluster_args(p):
+    """--scheduler, --workers, --retries: where the runs of a sweep go (ticeboom/sweep.py)."""
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local cluster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: cores // Taichi threads per worker)")
+    p.add_argument("--retries", type=int, default=2, help="retries of a crashed run or dead worker (default 2)")
 
 
 def _analyze(args) -> int:
@@ -106,7 +120,20 @@ def main(argv=None) -> int:
     t4.add_argument("--collect-only", action="store_true",
                     help="do not run: build the table from the summaries already in --runs")
     _backend_args(t4)
+    _cluster_args(t4)
     t4.set_defaults(func=_table4)
+    sw = sub.add_parser("sweep", help="run every combination of a sweep file on Dask workers: DIR/<run>/, "
+                        "DIR/sweep.csv, DIR/sweep.md")
+    sw.add_argument("sweep", help="sweep file (.toml; e.g. scenes/sweeps/quick_vw2.toml)")
+    sw.add_argument("--out", required=True, help="output folder: one folder per run, sweep.csv, sweep.md")
+    sw.add_argument("--threads-per-worker", type=int, default=None,
+                    help="Taichi threads in each worker process (default 1; also --threads)")
+    sw.add_argument("--collect-only", action="store_true", help="do not run: rebuild the tables from DIR")
+    sw.add_argument("--plot", action="append", metavar="OUTPUT:PARAM",
+                    help="also draw OUTPUT against PARAM, e.g. boom_force_N:water.vw2 (DIR/plot_*.png)")
+    _backend_args(sw)
+    _cluster_args(sw)
+    sw.set_defaults(func=_sweep)
     a = sub.add_parser("analyze", help="ice-jam theory of a finished run: jam_theory.json, fig8.png, fig9.png")
     a.add_argument("run", help="run folder (or its run.h5)")
     a.add_argument("--out", default=None, help="output folder (default: the run folder)")

@@ -2,8 +2,11 @@
 write docs/results/table4.csv and table4.md beside the paper's rows.
 
 Each run goes to RUNS/<case>/seed<k>/ (run.h5, summary.json, forces.png);
-a run whose summary.json exists is not repeated, so the command can be
-resumed, and --collect-only only rebuilds the table.
+the (case, seed) runs go through the sweep machinery (ticeboom/sweep.py):
+Dask worker processes run the replicates in parallel where the cores allow
+(or the cluster behind --scheduler), a crashed run or dead worker is retried,
+and a run whose summary.json is complete is not repeated, so the command can
+be resumed; --collect-only only rebuilds the table.
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import numpy as np
 
 from .paper_data import table4_row
 from .scenefile import load_case
+from .sweep import summary_complete
 
 COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
            "replicates", "boom_held", "dt", "wall_time_s", "sim_time_s", "force_balance_error",
@@ -57,8 +61,7 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
                 rows.append(dict(r))
         found = False
         for root in runs:
-            summ = [json.loads(p.read_text()) for seed in seeds
-                    if (p := root / name / f"seed{seed}" / "summary.json").is_file()]
+            summ = [s for seed in seeds if (s := summary_complete(root / name / f"seed{seed}")) is not None]
             if summ:
                 row = our_row(case, summ)
                 row["start"] = _start_of(root / name, case.feed.start)
@@ -114,25 +117,40 @@ def write_table(rows: list[dict], out: Path, command: str):
     (out / "table4.md").write_text("\n".join(lines) + "\n")
 
 
+def tasks_of(scenes: Path, cases: list[str], seeds: list[int], root: Path, overrides: dict) -> list:
+    """The (case, seed) runs as sweep tasks: RUNS/<case>/seed<k>/."""
+    from .sweep import Task
+    root = Path(root).resolve()
+    return [Task(f"{name}/seed{seed}", str((scenes / f"{name}.toml").resolve()), str(root / name / f"seed{seed}"),
+                 {**overrides, "seed": seed}, {"case": name, "seed": seed})
+            for name in cases for seed in seeds]
+
+
 def main(args) -> int:
-    from . import init
-    from .run import parse_overrides, run_scene_file
+    from .run import parse_overrides
+    from .sweep import cluster_client, execute, prepare_workers, summary_complete
     scenes = Path(args.scenes)
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)
     runs = [Path(r) for r in args.runs]
     if not args.collect_only:
         for name in cases:
-            load_case(scenes / f"{name}.toml", over)          # validate all before running any
-        init(args.arch, threads=args.threads)
-        for name in cases:
             for seed in args.seeds:
-                out = runs[0] / name / f"seed{seed}"
-                if (out / "summary.json").is_file():
-                    continue
-                if not args.quiet:
-                    sys.stderr.write(f"{name} seed {seed}\n")
-                run_scene_file(scenes / f"{name}.toml", out, {**over, "seed": seed}, progress=not args.quiet)
+                load_case(scenes / f"{name}.toml", {**over, "seed": seed})   # validate all before running any
+        tasks = tasks_of(scenes, cases, args.seeds, runs[0], over)
+        todo = [t for t in tasks if summary_complete(t.out) is None]
+        if todo:
+            # replicates in parallel where the cores allow: Dask workers, one Taichi thread each
+            # (--threads T per worker); or the cluster behind --scheduler
+            threads = args.threads or 1
+            with cluster_client(getattr(args, "scheduler", None), getattr(args, "workers", None), threads,
+                                args.arch, len(todo), quiet=args.quiet) as client:
+                prepare_workers(client, args.arch, threads)
+                outcome = execute(tasks, client, getattr(args, "retries", 2), args.arch, threads,
+                                  progress=not args.quiet)
+            failed = {k: o.status for k, o in outcome.items() if o.status.startswith("failed")}
+            for k, st in failed.items():
+                sys.stderr.write(f"table4: {k}: {st}\n")
     rows = collect(scenes, cases, args.seeds, runs, over)
     cmd = "ticeboom table4 " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "ticeboom table4"
     write_table(rows, Path(args.out), cmd)
