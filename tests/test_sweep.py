@@ -138,6 +138,19 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
         assert {i: (out / i / "summary.json").stat().st_mtime_ns for i in ids} == mtimes
         assert [r["status"] for r in collect(sw, out)] == ["done", "retried 1"]
 
+        # a run whose worker dies on every attempt is reported as failed, not left out
+        out2 = tmp_path / "out2"
+        (out2 / ids[0]).mkdir(parents=True)
+        (out2 / ids[0] / TEST_KILL_MARKER).write_text("2")
+        (out2 / ids[1]).mkdir()
+        for f in ("summary.json", "run.h5"):                    # the other run: finished (copied)
+            (out2 / ids[1] / f).write_bytes((out / ids[1] / f).read_bytes())
+        rows2 = run_sweep(sw, out2, client=client, retries=1, progress=False)
+        assert rows2[0]["status"].startswith("failed: KilledWorker") and rows2[0]["attempts"] == 2, rows2[0]
+        assert rows2[1]["status"] == "done" and rows2[1]["boom_force_N"] == rows[1]["boom_force_N"]
+        write_tables(rows2, out2, list(sw.parameters), "tiny", "test")
+        assert "failed: KilledWorker" in (out2 / "sweep.md").read_text()
+
         # table4 goes through the same machinery: RUNS/<case>/seed<k>/ and its table
         scenes = tmp_path / "scenes"
         scenes.mkdir()
@@ -189,6 +202,8 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     ('scene = "tiny.toml"\n[parameters]\n"channel.walls" = ["rough", "grassy"]\n', "channel.walls"),
     ('scene = "tiny.toml"\nseeds = [1]\n[parameters]\nseed = [2]\n', "seeds"),
     ('scene = "tiny.toml"\n[set]\n"water.cd9" = 1.0\n', "set.water.cd9"),
+    ('scene = "tiny.toml"\n[parameters]\n"boom.sag" = [0.2, 0.05]\n', "boom.sag"),         # the builder refuses it
+    ('scene = "tiny.toml"\n[parameters]\n"numerics.threads" = [1, 2]\n', "parameters.numerics.threads"),
 ])
 def test_bad_sweep_files_name_the_key(tmp_path, text, field):
     p = _write(tmp_path, text)

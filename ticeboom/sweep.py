@@ -181,7 +181,6 @@ def _values(key: str, spec, src: str, integer: bool = False) -> list:
 
 def load_sweep(path) -> Sweep:
     """Read and validate a sweep file and every case it makes."""
-    from .scenefile import load_case
     path = Path(path)
     src = str(path)
     if not path.is_file():
@@ -240,12 +239,31 @@ def load_sweep(path) -> Sweep:
     if len(set(ids)) != len(ids):
         dup = next(i for i in ids if ids.count(i) > 1)
         raise SceneError("parameters", dup, "values that give distinct run names", src)
-    for c, rid in zip(combos, ids):                              # every case, before anything runs
-        try:
-            load_case(scene, {**fixed, **c})
-        except SceneError as e:
-            raise SceneError(e.field, e.value, f"{e.allowed} (run {rid} of sweep {src})", e.source) from None
+    if "numerics.threads" in params:
+        raise SceneError("parameters.numerics.threads", params["numerics.threads"],
+                         "not a sweep parameter (a worker process keeps one Taichi thread count: use "
+                         "--threads-per-worker, or numerics.threads in [set])", src)
+    check_cases(scene, [{**fixed, **c} for c in combos], ids, src)
     return Sweep(path, name, d.get("description", ""), scene, params, fixed, combos)
+
+
+def check_cases(scene, overrides: list[dict], ids: list[str], src: str | None = None):
+    """Validate every case (the scene loader) and its flume geometry (the
+    builder's checks, e.g. a boom sag too small for the logs; once per set of
+    values apart from the seed) before anything runs."""
+    from .flume import build_flume
+    from .scenefile import load_case
+    built = set()
+    for o, rid in zip(overrides, ids):
+        where = f" (run {rid}" + (f" of sweep {src})" if src else ")")
+        try:
+            case = load_case(scene, o)
+            key = json.dumps({k: v for k, v in o.items() if k != "seed"}, sort_keys=True, default=str)
+            if key not in built:
+                build_flume(case)
+                built.add(key)
+        except SceneError as e:
+            raise SceneError(e.field, e.value, f"{e.allowed}{where}", e.source or str(scene)) from None
 
 
 def _fmt(v) -> str:
@@ -609,7 +627,9 @@ def main(args) -> int:
     sweep = load_sweep(args.sweep)
     params = list(sweep.parameters)
     plots = [parse_plot(p, params) for p in (args.plot or [])]
-    threads = args.threads_per_worker or args.threads or 1
+    # Taichi threads per worker: the option, else numerics.threads of the base scene / [set], else 1
+    from .scenefile import load_case
+    threads = args.threads_per_worker or args.threads or load_case(sweep.scene, sweep.fixed).numerics.threads or 1
     if threads < 1:
         raise SceneError("--threads-per-worker", threads, ">= 1")
     out = Path(args.out)

@@ -126,18 +126,26 @@ def tasks_of(scenes: Path, cases: list[str], seeds: list[int], root: Path, overr
             for name in cases for seed in seeds]
 
 
+def check_cases_of(tasks):
+    """Every (case, seed): scene file and flume geometry, before anything runs."""
+    from .sweep import check_cases
+    by_scene = {}
+    for t in tasks:
+        by_scene.setdefault(t.scene, []).append(t)
+    for scene, ts in by_scene.items():
+        check_cases(scene, [t.overrides for t in ts], [t.run_id for t in ts])
+
+
 def main(args) -> int:
     from .run import parse_overrides
-    from .sweep import cluster_client, execute, prepare_workers, summary_complete
+    from .sweep import cluster_client, execute, prepare_workers
     scenes = Path(args.scenes)
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)
     runs = [Path(r) for r in args.runs]
     if not args.collect_only:
-        for name in cases:
-            for seed in args.seeds:
-                load_case(scenes / f"{name}.toml", {**over, "seed": seed})   # validate all before running any
         tasks = tasks_of(scenes, cases, args.seeds, runs[0], over)
+        check_cases_of(tasks)                                   # validate all before running any
         todo = [t for t in tasks if summary_complete(t.out) is None]
         if todo:
             # replicates in parallel where the cores allow: Dask workers, one Taichi thread each
