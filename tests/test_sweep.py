@@ -6,15 +6,19 @@ and a clear error for a missing GPU backend.
 The cluster checks are one test (one cluster, four tiny runs, each a few
 seconds): pytest-xdist may send the tests of a module to different
 processes, and a second cluster would double the cost."""
+import csv
 import json
 import math
 import os
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
+import ticeboom.sweep
+from ticeboom.cli import main
 from ticeboom.errors import SceneError
 from ticeboom.sweep import (
     TEST_KILL_MARKER,
@@ -145,25 +149,23 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
         (out2 / ids[1]).mkdir()
         for f in ("summary.json", "run.h5"):                    # the other run: finished (copied)
             (out2 / ids[1] / f).write_bytes((out / ids[1] / f).read_bytes())
-        rows2 = run_sweep(sw, out2, client=client, retries=1, progress=False)
-        assert rows2[0]["status"].startswith("failed: KilledWorker") and rows2[0]["attempts"] == 2, rows2[0]
-        assert rows2[1]["status"] == "done" and rows2[1]["boom_force_N"] == rows[1]["boom_force_N"]
-        write_tables(rows2, out2, list(sw.parameters), "tiny", "test")
+        # the CLI, on an existing scheduler (this one)
+        assert main(["sweep", str(tmp_path / "sw.toml"), "--out", str(out2), "--scheduler", client.scheduler.address,
+                     "--retries", "1", "--quiet"]) == 1            # 1: a run did not finish
+        with open(out2 / "sweep.csv") as f:
+            rows2 = list(csv.DictReader(f))
+        assert rows2[0]["status"].startswith("failed: KilledWorker") and rows2[0]["attempts"] == "2", rows2[0]
+        assert rows2[1]["status"] == "done" and float(rows2[1]["boom_force_N"]) == rows[1]["boom_force_N"]
         assert "failed: KilledWorker" in (out2 / "sweep.md").read_text()
 
         # table4 goes through the same machinery: RUNS/<case>/seed<k>/ and its table
         scenes = tmp_path / "scenes"
         scenes.mkdir()
         (scenes / "crrel_rough_q043.toml").write_text(TINY.replace('name = "tiny"', 'name = "crrel_rough_q043"'))
-        from contextlib import contextmanager
-
-        import ticeboom.sweep
-
         @contextmanager
         def shared(*a, **k):                       # the cluster above, not a second one
             yield client
         monkeypatch.setattr(ticeboom.sweep, "cluster_client", shared)
-        from ticeboom.cli import main
         argv = ["table4", "--scenes", str(scenes), "--seeds", "1", "--runs", str(tmp_path / "t4"),
                 "--out", str(tmp_path / "t4res"), "--quiet", "--workers", "2"]
         assert main(argv) == 0
@@ -181,7 +183,6 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     _same({**t4s, "scene": "tiny"}, sweep_s)
 
     # the CLI rebuilds the tables and draws the plot without running anything
-    from ticeboom.cli import main
     assert main(["sweep", str(tmp_path / "sw.toml"), "--out", str(out), "--collect-only", "--quiet",
                  "--plot", "boom_force_N:water.vw2"]) == 0
     assert (out / "plot_boom_force_N_vs_water.vw2.png").stat().st_size > 1000
