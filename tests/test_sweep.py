@@ -230,6 +230,24 @@ def test_ranges_nested_keys_and_run_ids(tmp_path):
     assert run_id_of({}) == "base"
 
 
+def test_set_and_run_folders_made_for_another_case(tmp_path):
+    from ticeboom.sweep import CASE_RECORD, check_records
+    sw = load_sweep(_write(tmp_path), {"run.phase2_max": 0.5})
+    assert sw.fixed == {"run.phase2_max": 0.5} and sw.tasks(tmp_path)[0].overrides["run.phase2_max"] == 0.5
+    with pytest.raises(SceneError) as e:
+        load_sweep(_write(tmp_path), {"water.vw2": 0.1})          # also a parameter
+    assert e.value.field == "parameters.water.vw2"
+    t = sw.tasks(tmp_path / "out")[0]
+    recs = check_records([t])                                      # a new folder: fine
+    Path(t.out).mkdir(parents=True)
+    (Path(t.out) / CASE_RECORD).write_text(json.dumps(recs[t.run_id]))
+    check_records([t])                                             # the same case: fine
+    other = load_sweep(tmp_path / "sw.toml").tasks(tmp_path / "out")[0]   # phase2_max 0.6: refused
+    with pytest.raises(SceneError) as e:
+        check_records([other])
+    assert e.value.field == "--out" and "run.phase2_max = 0.5" in str(e.value)
+
+
 def test_missing_gpu_backend_exits_2(tmp_path):
     (tmp_path / "tiny.toml").write_text(TINY)
     p = subprocess.run([sys.executable, "-m", "ticeboom.cli", "run", str(tmp_path / "tiny.toml"), "--out",

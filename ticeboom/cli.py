@@ -129,6 +129,8 @@ def main(argv=None) -> int:
     sw.add_argument("--threads-per-worker", type=int, default=None,
                     help="Taichi threads in each worker process (default 1; also --threads)")
     sw.add_argument("--collect-only", action="store_true", help="do not run: rebuild the tables from DIR")
+    sw.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a scene value in every run (joins the sweep file's [set])")
     sw.add_argument("--plot", action="append", metavar="OUTPUT:PARAM",
                     help="also draw OUTPUT against PARAM, e.g. boom_force_N:water.vw2 (DIR/plot_*.png)")
     _backend_args(sw)

@@ -77,6 +77,7 @@ import tomllib
 from .errors import SceneError, TiceboomError
 
 ATTEMPTS = "sweep_attempts.txt"
+CASE_RECORD = "sweep_case.json"          # the case a run folder was made for (checked on reruns)
 TEST_KILL_MARKER = ".ticeboom-test-kill-worker"
 SWEEP_KEYS = ("scene", "name", "description", "seeds", "set", "parameters")
 RANGE_KEYS = {"start", "stop", "num", "step"}
@@ -179,8 +180,9 @@ def _values(key: str, spec, src: str, integer: bool = False) -> list:
     return list(spec)
 
 
-def load_sweep(path) -> Sweep:
-    """Read and validate a sweep file and every case it makes."""
+def load_sweep(path, overrides: dict | None = None) -> Sweep:
+    """Read and validate a sweep file and every case it makes; overrides
+    (`--set`) join the file's [set] for every run."""
     path = Path(path)
     src = str(path)
     if not path.is_file():
@@ -213,6 +215,10 @@ def load_sweep(path) -> Sweep:
         for k in fixed:
             if k not in known:
                 raise SceneError(f"set.{k}", fixed[k], "a scene key such as water.vw2 or seed", src)
+    for k, v in (overrides or {}).items():
+        if k not in known:
+            raise SceneError(f"--set {k}", v, "a scene key such as water.vw2 or seed")
+        fixed[k] = v
     params = {}
     if "parameters" in d:
         if not isinstance(d["parameters"], dict):
@@ -222,7 +228,8 @@ def load_sweep(path) -> Sweep:
                 raise SceneError(f"parameters.{k}", spec, "a scene key such as water.vw2, channel.walls or seed "
                                  "(quote dotted keys: \"water.vw2\" = [...])", src)
             if k in fixed:
-                raise SceneError(f"parameters.{k}", spec, f"a key not also fixed in [set] ({k} = {fixed[k]!r})", src)
+                raise SceneError(f"parameters.{k}", spec, f"a key not also fixed in [set] or --set ({k} = "
+                                 f"{fixed[k]!r})", src)
             params[k] = _values(f"parameters.{k}", spec, src, integer=known[k] is int)
     if "seeds" in d:
         if "seed" in params or "seed" in fixed:
@@ -439,6 +446,41 @@ class Outcome:
     summary: dict | None = None
 
 
+def case_record(t: Task) -> dict:
+    from .scenefile import case_to_dict, load_case
+    return json.loads(json.dumps({"scene": t.scene, "case": case_to_dict(load_case(t.scene, t.overrides))}))
+
+
+def _first_diff(a, b, key=""):
+    """The first (key, a, b) that differs; keys only one side has (a newer
+    ticeboom's new scene keys) are not compared."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in [k for k in a if k in b]:
+            d = _first_diff(a[k], b[k], f"{key}.{k}" if key else k)
+            if d:
+                return d
+        return None
+    return None if a == b else (key, a, b)
+
+
+def check_records(tasks: list[Task]) -> dict[str, dict]:
+    """A run folder made for another case (an edited sweep or scene, other
+    --set values) is refused, never skipped or resumed as if it matched.
+    Returns the record of each task."""
+    recs = {}
+    for t in tasks:
+        rec = recs[t.run_id] = case_record(t)
+        try:
+            old = json.loads((Path(t.out) / CASE_RECORD).read_text())
+        except (OSError, ValueError):
+            continue                                   # a new folder, or one from before records
+        d = _first_diff(old.get("case", {}), rec["case"])
+        if d:
+            raise SceneError("--out", t.out, f"a run folder for this run's case: it was made with {d[0]} = {d[1]!r}, "
+                             f"this sweep has {d[2]!r} (use another --out, or remove the folder)")
+    return recs
+
+
 def execute(tasks: list[Task], client, retries: int = 2, arch: str = "cpu", threads: int = 1,
             progress: bool = True, log=sys.stderr) -> dict[str, Outcome]:
     """Run the unfinished tasks on the client's workers; retry crashes and
@@ -448,6 +490,7 @@ def execute(tasks: list[Task], client, retries: int = 2, arch: str = "cpu", thre
         raise SceneError("--retries", retries, ">= 0")
     outcome: dict[str, Outcome] = {}
     todo = []
+    recs = check_records(tasks)
     for t in tasks:
         s = summary_complete(t.out)
         if s is not None:
@@ -459,6 +502,9 @@ def execute(tasks: list[Task], client, retries: int = 2, arch: str = "cpu", thre
         log.write(f"sweep: {len(outcome)} of {len(tasks)} runs finished before, skipped\n")
     if not todo:
         return outcome
+    for t in todo:
+        Path(t.out).mkdir(parents=True, exist_ok=True)
+        (Path(t.out) / CASE_RECORD).write_text(json.dumps(recs[t.run_id], indent=1))
     before = {t.run_id: attempts_of(t.out) for t in todo}
     futures = {}
     ac = as_completed()
@@ -610,6 +656,8 @@ def run_sweep(sweep: Sweep, out, client=None, scheduler: str | None = None, work
     """Run (unless collect_only) every combination and return the table rows."""
     tasks = sweep.tasks(out)
     outcome = None
+    if not collect_only:
+        check_records(tasks)                    # before a cluster starts
     if not collect_only and any(summary_complete(t.out) is None for t in tasks):
         if client is not None:
             outcome = execute(tasks, client, retries, arch, threads, progress)
@@ -624,7 +672,8 @@ def run_sweep(sweep: Sweep, out, client=None, scheduler: str | None = None, work
 
 
 def main(args) -> int:
-    sweep = load_sweep(args.sweep)
+    from .run import parse_overrides
+    sweep = load_sweep(args.sweep, parse_overrides(args.set))
     params = list(sweep.parameters)
     plots = [parse_plot(p, params) for p in (args.plot or [])]
     # Taichi threads per worker: the option, else numerics.threads of the base scene / [set], else 1

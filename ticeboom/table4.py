@@ -138,7 +138,7 @@ def check_cases_of(tasks):
 
 def main(args) -> int:
     from .run import parse_overrides
-    from .sweep import cluster_client, execute, prepare_workers
+    from .sweep import check_records, cluster_client, execute, prepare_workers
     scenes = Path(args.scenes)
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)
@@ -146,6 +146,7 @@ def main(args) -> int:
     if not args.collect_only:
         tasks = tasks_of(scenes, cases, args.seeds, runs[0], over)
         check_cases_of(tasks)                                   # validate all before running any
+        check_records(tasks)                                    # run folders made for other cases: refused
         todo = [t for t in tasks if summary_complete(t.out) is None]
         if todo:
             # replicates in parallel where the cores allow: Dask workers, one Taichi thread each
