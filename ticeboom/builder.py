@@ -41,7 +41,8 @@ class Numerics:
     max_neighbours: pair slots per body; max_static_neighbours: static
     segments per body; rotation: RotationScheme; max_speed: instability
     guard [m/s]; max_overlap: instability guard on an overlap, as a fraction
-    of the two dilation radii (1: the cores touch) [-]; load_chunk: steps of static-body loads buffered on device.
+    of the two dilation radii (1: the cores touch) [-]; load_chunk: steps of static-body loads buffered on device;
+    check_stability: refuse dt above the stability limit at build (False only to stress-test the guards).
     """
     dt: float = 1e-3
     skin: float = 4e-3
@@ -52,6 +53,7 @@ class Numerics:
     max_speed: float = 50.0
     max_overlap: float = 1.0
     load_chunk: int = 1000
+    check_stability: bool = True
 
 
 @dataclass(frozen=True)
@@ -394,7 +396,7 @@ class SceneBuilder:
         if not con.eta >= 0:
             raise SceneError("contact.eta", con.eta, ">= 0 kg/s required")
         dt_lim = stability_limit(B["mass"], B["R1"], B["inertia"], con.kn)
-        if num.dt > dt_lim:
+        if num.dt > dt_lim and num.check_stability:
             raise SceneError("numerics.dt", num.dt,
                              f"at most the stability limit {dt_lim:.3g} s for these bodies and k_n")
         for ends, k, c, rest, tname in self._tethers:
@@ -402,7 +404,7 @@ class SceneBuilder:
                 if b >= 0 and b < len(B["mass"]):
                     m_eff = 1.0 / (1.0 / B["mass"][b] + (frac * B["R1"][b]) ** 2 / B["inertia"][b, 0])
                     lim = 2.0 * np.sqrt(m_eff / k)
-                    if num.dt > lim:
+                    if num.dt > lim and num.check_stability:
                         raise SceneError(f"tether[{tname}].stiffness", k,
                                          f"at most {m_eff * (2 / num.dt) ** 2:.4g} N/m for dt = {num.dt} s "
                                          f"(stability limit 2 sqrt(m_eff/k) = {lim:.3g} s)")

@@ -4,7 +4,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import TiceboomError
+from .errors import InstabilityError, TiceboomError
 
 
 def _demo(args) -> int:
@@ -25,7 +25,8 @@ def _run(args) -> int:
     case = load_case(args.scene, over)                     # validate before starting Taichi
     init(args.arch, threads=args.threads or case.numerics.threads or None)
     out = Path(args.out) if args.out else Path("runs") / case.name
-    summary = run_scene_file(args.scene, out, over, progress=not args.quiet, render_final=not args.no_render)
+    summary = run_scene_file(args.scene, out, over, progress=not args.quiet, render_final=not args.no_render,
+                             resume=args.resume, overwrite=args.overwrite, wall_limit=args.wall_limit)
     print(json.dumps(summary, indent=1))
     return 130 if summary["stop_reason"].startswith("interrupted") else 0
 
@@ -84,6 +85,11 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _stability(args) -> int:
+    from .stability import main as stability_main
+    return stability_main(args)
+
+
 def _backend_args(p):
     """--arch, --threads, --quiet: shared by the commands that run Taichi."""
     p.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
@@ -107,6 +113,11 @@ def main(argv=None) -> int:
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene value, e.g. --set seed=2 --set numerics.dt=2e-3")
     r.add_argument("--no-render", action="store_true", help="skip the final Fig. 3 frame")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (bit for bit the uninterrupted run)")
+    r.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    r.add_argument("--wall-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop cleanly with a checkpoint after this much wall time (resume with --resume)")
     _backend_args(r)
     r.set_defaults(func=_run)
     t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
@@ -163,15 +174,30 @@ def main(argv=None) -> int:
     ev.set_defaults(func=_export_vtk)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")
-    b.add_argument("--sizes", type=int, nargs="+", default=[4000, 16000])
+    b.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000, 16000], help="bodies (64000 is slow)")
     b.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     b.add_argument("--kinds", nargs="+", default=["disk", "sphere"], choices=["disk", "sphere"])
     b.add_argument("--steps", type=int, default=300, help="timed steps per case")
-    b.add_argument("--settle", type=int, default=300, help="untimed steps before timing")
+    b.add_argument("--settle", type=int, default=None,
+                   help="untimed steps before timing (default: disks 300, spheres 2000)")
+    b.add_argument("--repeat", type=int, default=1, help="timed runs per case; the fastest counts (default 1)")
+    b.add_argument("--cold", action="store_true", help="Taichi offline cache off: first step = full compile")
+    b.add_argument("--lammps", action=argparse.BooleanOptionalAction, default=None,
+                   help="run the LAMMPS reference on the sphere pack (default: when `lmp` is installed)")
     b.set_defaults(func=_bench)
+    st = sub.add_parser("stability", help="largest stable dt per scene kind against 2 sqrt(m/k_n); guard messages")
+    st.add_argument("--scenes", nargs="+", default=None, help="scene kinds (default: all)")
+    st.add_argument("--time", type=float, default=None, help="simulated time per trial [s] (default per scene)")
+    st.add_argument("--out", default=None, help="write this JSON (e.g. docs/results/stability.json)")
+    st.add_argument("--threads", type=int, default=1)
+    st.set_defaults(func=_stability)
     args = p.parse_args(argv)
     try:
         return args.func(args)
+    except InstabilityError as e:
+        print(f"ticeboom: the run became unstable and was stopped: {e}\n"
+              "ticeboom: the outputs up to the last good row and the last checkpoint are kept", file=sys.stderr)
+        return 3
     except TiceboomError as e:
         print(f"ticeboom: error: {e}", file=sys.stderr)
         return 2

@@ -20,3 +20,12 @@ class ContactOverflowError(TiceboomError, RuntimeError):
 
 class InstabilityError(TiceboomError, RuntimeError):
     """The run became unphysical (NaN, runaway speed): stopped, state kept."""
+
+
+class OutputError(TiceboomError, OSError):
+    """The outputs cannot be written (folder not writable, disk full) or an
+    output folder already holds a run."""
+
+
+class OutputExistsError(OutputError):
+    """The output folder already holds a run: use overwrite or resume."""

@@ -86,7 +86,8 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     """SceneBuilder and layout of a flume case (validated Case)."""
     ch, wat, ice, bm, fd = case.channel, case.water, case.ice, case.boom, case.feed
     rng = np.random.default_rng(case.seed)
-    num = Numerics(dt=case.numerics.dt, skin=case.numerics.skin, max_neighbours=case.numerics.max_neighbours)
+    num = Numerics(dt=case.numerics.dt, skin=case.numerics.skin, max_neighbours=case.numerics.max_neighbours,
+                   check_stability=case.numerics.check_dt)
     sb = SceneBuilder(contact=ContactParams(), numerics=num)
     fr = case.friction
     add_paper_materials(sb, Friction(ice_flat=fr.ice_flat, ice_edge=fr.ice_edge, boom=fr.boom,

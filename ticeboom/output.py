@@ -22,17 +22,22 @@ Layout (units in each dataset's `units` attribute):
                            static_point [m], drag [N]; and probes/: x, y [m],
                            thickness [m]
 
-The file is flushed after every snapshot so that a run that stops early
-still leaves a readable record.
+The file is open only while it is written (RunWriter), so a run that
+stops at any moment leaves a readable record up to its last write; the
+root attribute `complete` is 1 once the summary is in. A resumed run
+(--resume) continues the same file from its checkpoint.
 """
 from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from .errors import OutputError
 
 SERIES = {"time": "s", "phase": "-", "boom_force": "N", "wall_force": "N", "barrier_force": "N",
           "drag_force": "N", "floes_active": "-", "floes_passed": "-", "mean_speed": "m/s",
@@ -41,65 +46,155 @@ VECTORS = {"anchor_left": "N", "anchor_right": "N"}
 
 
 class RunWriter:
-    """Appends series rows and snapshots to DIR/run.h5."""
+    """Appends series rows and snapshots to DIR/run.h5.
 
-    def __init__(self, path: Path, case_json: dict, scene_toml: str, scene_arrays: dict, scene_attrs: dict):
+    Crash safety: the file is open only while it is written. Rows are kept
+    in memory and written every `flush_s` seconds of wall time, before each
+    snapshot and at close; each write opens the file, appends, and closes
+    it, which leaves a complete HDF5 file on disk. A run killed at any other
+    moment (SIGKILL, power loss after the OS wrote its cache) leaves a
+    readable run.h5 holding everything up to the last write. The root
+    attribute `complete` is 0 until the run's summary is written.
+    """
+
+    def __init__(self, path: Path, case_json: dict, scene_toml: str, scene_arrays: dict, scene_attrs: dict,
+                 flush_s: float = 2.0):
         from . import __version__
         self.path = Path(path)
-        self.f = h5py.File(self.path, "w")
-        self.f.attrs.update(ticeboom_version=__version__, scene_name=case_json.get("name", ""),
-                            scene_toml=scene_toml, case_json=json.dumps(case_json),
-                            created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-        g = self.f.create_group("scene")
-        for k, v in scene_arrays.items():
-            if isinstance(v, list) and v and isinstance(v[0], str):
-                g.create_dataset(k, data=np.array(v, dtype=h5py.string_dtype()))
-            else:
-                g.create_dataset(k, data=np.asarray(v))
-        g.attrs.update(scene_attrs)
-        for k, unit in [*SERIES.items(), *VECTORS.items()]:
-            shape = (0, 3) if k in VECTORS else (0,)
-            d = self.f.create_dataset(f"series/{k}", shape=shape, maxshape=(None,) + shape[1:], dtype="f8",
-                                      chunks=(1024,) + shape[1:])
-            d.attrs["units"] = unit
+        self.flush_s = flush_s
+        self.pending: list[dict] = []
         self.rows = 0
         self.snaps = 0
-        self.f.flush()
+        with self._open("w") as f:
+            f.attrs.update(ticeboom_version=__version__, scene_name=case_json.get("name", ""),
+                           scene_toml=scene_toml, case_json=json.dumps(case_json),
+                           created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), complete=0)
+            g = f.create_group("scene")
+            for k, v in scene_arrays.items():
+                if isinstance(v, list) and v and isinstance(v[0], str):
+                    g.create_dataset(k, data=np.array(v, dtype=h5py.string_dtype()))
+                else:
+                    g.create_dataset(k, data=np.asarray(v))
+            g.attrs.update(scene_attrs)
+            for k, unit in [*SERIES.items(), *VECTORS.items()]:
+                shape = (0, 3) if k in VECTORS else (0,)
+                d = f.create_dataset(f"series/{k}", shape=shape, maxshape=(None,) + shape[1:], dtype="f8",
+                                     chunks=(1024,) + shape[1:])
+                d.attrs["units"] = unit
+        self.last_flush = time.perf_counter()
+
+    @classmethod
+    def reopen(cls, path: Path, rows: int, snaps: int, flush_s: float = 2.0) -> "RunWriter":
+        """Continue a run.h5 from a checkpoint that had written `rows` series
+        rows and `snaps` snapshots: later rows and snapshots (written after
+        the checkpoint) are dropped, so the resumed series has no gap and no
+        overlap."""
+        self = cls.__new__(cls)
+        self.path, self.flush_s, self.pending = Path(path), flush_s, []
+        self.rows, self.snaps = rows, snaps
+        try:
+            with self._open("a") as f:
+                for k in f["series"]:
+                    if f["series"][k].shape[0] < rows:
+                        raise OutputError(f"{path} holds {f['series'][k].shape[0]} series rows, fewer than "
+                                          f"the {rows} of the checkpoint: it is not this run's record")
+                    f["series"][k].resize(rows, axis=0)
+                for k in list(f.get("snapshots", {})):
+                    if int(k) >= snaps:
+                        del f["snapshots"][k]
+                for k in ("summary_json",):
+                    if k in f.attrs:
+                        del f.attrs[k]
+                f.attrs["complete"] = 0
+        except OutputError:
+            raise
+        except OSError as e:
+            raise OutputError(f"{path} cannot be continued ({e}); run again with --overwrite") from None
+        self.last_flush = time.perf_counter()
+        return self
+
+    @contextmanager
+    def _open(self, mode: str = "a"):
+        try:
+            f = h5py.File(self.path, mode)
+        except OSError as e:
+            raise OutputError(f"cannot open {self.path} for writing: {e}"
+                              f"{_SPACE_HINT if 'space' in str(e).lower() else ''}") from None
+        try:
+            yield f
+        except OutputError:
+            raise
+        except OSError as e:
+            raise OutputError(f"writing {self.path} failed ({e}); everything up to the previous write is kept"
+                              f"{_SPACE_HINT if 'space' in str(e).lower() else ''}") from None
+        finally:
+            try:
+                f.close()
+            except Exception:                       # noqa: BLE001 - the write error above is the one to report
+                pass
 
     def add_row(self, row: dict):
-        for k in [*SERIES, *VECTORS]:
-            d = self.f[f"series/{k}"]
-            d.resize(self.rows + 1, axis=0)
-            d[self.rows] = row[k]
-        self.rows += 1
+        self.pending.append(row)
+        if time.perf_counter() - self.last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self):
+        """Write the buffered series rows."""
+        if not self.pending:
+            return
+        with self._open() as f:
+            n = self.rows + len(self.pending)
+            for k in [*SERIES, *VECTORS]:
+                d = f[f"series/{k}"]
+                d.resize(n, axis=0)
+                d[self.rows:n] = np.array([r[k] for r in self.pending], dtype="f8")
+        self.rows = n
+        self.pending = []
+        self.last_flush = time.perf_counter()
 
     def add_snapshot(self, t: float, phase: int, label: str, state: dict, contacts: dict | None = None,
                      probes: dict | None = None) -> str:
+        self.flush()
         name = f"snapshots/{self.snaps:05d}"
-        g = self.f.create_group(name)
-        g.attrs.update(time=t, phase=phase, label=label)
-        for k, unit in (("x", "m"), ("q", "-"), ("v", "m/s")):
-            d = g.create_dataset(k, data=state[k].astype(np.float32 if not contacts else np.float64),
-                                 compression="gzip", compression_opts=4, shuffle=True)
-            d.attrs["units"] = unit
-        g.create_dataset("active", data=state["active"].astype(np.int8), compression="gzip")
-        if contacts:
-            c = g.create_group("contacts")
-            for k, v in contacts.items():
-                d = c.create_dataset(k, data=v, compression="gzip", compression_opts=4)
-                d.attrs["units"] = "N" if "force" in k or k == "drag" else "m" if "point" in k else "-"
-        if probes:
-            p = g.create_group("probes")
-            for k, v in probes.items():
-                p.create_dataset(k, data=v).attrs["units"] = "m"
+        with self._open() as f:
+            g = f.create_group(name)
+            g.attrs.update(time=t, phase=phase, label=label)
+            for k, unit in (("x", "m"), ("q", "-"), ("v", "m/s")):
+                d = g.create_dataset(k, data=state[k].astype(np.float32 if not contacts else np.float64),
+                                     compression="gzip", compression_opts=4, shuffle=True)
+                d.attrs["units"] = unit
+            g.create_dataset("active", data=state["active"].astype(np.int8), compression="gzip")
+            if contacts:
+                c = g.create_group("contacts")
+                for k, v in contacts.items():
+                    d = c.create_dataset(k, data=v, compression="gzip", compression_opts=4)
+                    d.attrs["units"] = "N" if "force" in k or k == "drag" else "m" if "point" in k else "-"
+            if probes:
+                p = g.create_group("probes")
+                for k, v in probes.items():
+                    p.create_dataset(k, data=v).attrs["units"] = "m"
         self.snaps += 1
-        self.f.flush()
         return name
 
-    def close(self, summary: dict | None = None):
+    def close_after_error(self, summary: dict):
+        """close() on the way out of a failed run: never hides the first error."""
+        try:
+            self.close(summary, complete=False)
+        except OutputError as e:
+            import sys
+            sys.stderr.write(f"ticeboom: {e}\n")
+
+    def close(self, summary: dict | None = None, complete: bool = True):
+        """Write the remaining rows and the summary (complete: the run
+        reached its end or was stopped cleanly)."""
+        self.flush()
         if summary is not None:
-            self.f.attrs["summary_json"] = json.dumps(summary)
-        self.f.close()
+            with self._open() as f:
+                f.attrs["summary_json"] = json.dumps(summary)
+                f.attrs["complete"] = int(complete)
+
+
+_SPACE_HINT = ("; free some disk space and continue the run with --resume (the last checkpoint is intact)")
 
 
 def read_series(path) -> dict[str, np.ndarray]:

@@ -22,21 +22,40 @@ Stopping rules (SPEC "The CRREL flume scene"):
 * Ctrl-C (KeyboardInterrupt) also ends the run: the outputs are written from
   the state reached, with stop_reason "interrupted at t = ...".
 
+* A guard stops an unstable run (NaN, speeds or overlaps no physical case
+  reaches: checked every step in the kernel; energy created beyond
+  `numerics.energy_tolerance`: checked every series row) with a message
+  naming the step, the time, the body and the likely cause; the outputs up
+  to the last good row and the last checkpoint are kept (stop_reason
+  "unstable: ...").
+
 Equilibrium forces in the summary are means over the last `run.average`
 s of the run.
+
+Restart: every `output.checkpoint_interval` s of simulated time, and when
+the run is stopped by Ctrl-C or SIGTERM, the full state goes to
+DIR/checkpoint.h5 (ticeboom.checkpoint; written atomically). A run started
+with resume=True continues from it and gives, bit for bit, the results of
+the uninterrupted run (same thread count); run.h5 is continued from the
+checkpoint's row, without gap or overlap. Ctrl-C and SIGTERM are taken at
+the end of the current series interval; a second Ctrl-C stops at once.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
+from .checkpoint import NAME as CHECKPOINT, read_checkpoint, write_checkpoint
+from .errors import InstabilityError, OutputError, OutputExistsError, SceneError
 from .flume import build_flume, wall_margin
 from .measure import CoverExtent, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
@@ -66,17 +85,96 @@ class RunState:
     H1_points: int = 0
     cover1: CoverExtent | None = None      # the cover at the end of Phase 1
     rows: list = field(default_factory=list)
+    current_on: bool = False               # the current has started (after run.settle)
+    t_max: float = float("inf")            # the run stops here [s]
+    next_snapshot: float = 0.0
+    next_checkpoint: float = 0.0
+    last_feed: float = -1e9
+    wall_before: float = 0.0               # wall time of earlier sessions of a resumed run [s]
+
+
+OUTPUTS = ("run.h5", "summary.json", CHECKPOINT, "forces.png")
+
+
+def prepare_output(out: Path, resume: bool, overwrite: bool) -> str:
+    """Check the output folder before anything runs. Returns "new", "resume"
+    (a checkpoint is there), or "done" (resume asked and the run finished).
+    Refuses a folder that already holds a run unless overwrite or resume."""
+    if resume and overwrite:
+        raise SceneError("--resume/--overwrite", "both", "one of them")
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"the output path {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".ticeboom_write_test"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"the output folder {out} is not writable: {e.strerror or e}") from None
+    held = [n for n in OUTPUTS if (out / n).exists()]
+    if resume:
+        if (out / CHECKPOINT).is_file():
+            return "resume"
+        if _complete(out / "summary.json"):
+            return "done"
+        overwrite = True                    # nothing to continue from: start again
+    elif held and not overwrite:
+        raise OutputExistsError(f"the output folder {out} already holds a run ({', '.join(held)}); "
+                                "use --overwrite to replace it or --resume to continue it")
+    for n in OUTPUTS:
+        (out / n).unlink(missing_ok=True)
+    (out / (CHECKPOINT + ".tmp")).unlink(missing_ok=True)
+    return "new"
+
+
+def _complete(summary: Path) -> bool:
+    """A finished run: its summary.json says complete (a stopping rule was reached)."""
+    try:
+        return bool(json.loads(summary.read_text()).get("complete", False))
+    except (OSError, ValueError):
+        return False
+
+
+class _StopRequest:
+    """Ctrl-C and SIGTERM set a flag that the run takes at the end of the
+    current series interval (a second Ctrl-C raises at once). Only in the
+    main thread; elsewhere (a Dask worker thread) signals keep their handlers."""
+
+    def __init__(self):
+        self.signal = None
+        self.saved = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.saved[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    def __exit__(self, *exc):
+        for sig, h in self.saved.items():
+            signal.signal(sig, h)
+        return False
 
 
 class FlumeRun:
     """One run of a case. Use run_case() for the whole thing."""
 
     def __init__(self, case: Case, out: Path, scene_text: str = "", progress: bool = True,
-                 render_final: bool = True):
+                 render_final: bool = True, resume: bool = False, overwrite: bool = False,
+                 wall_limit: float | None = None):
         self.case = case
+        self.wall_limit = wall_limit
         self.render_final = render_final
         self.out = Path(out)
         self.progress = progress
+        self.mode = prepare_output(self.out, resume, overwrite)
+        if self.mode == "done":
+            return
         self.sb, self.layout = build_flume(case)
         self.sim = self.sb.build()
         self.rng = np.random.default_rng(case.seed + 1_000_003)
@@ -93,27 +191,64 @@ class FlumeRun:
         self.dt = case.numerics.dt
         self.steps_per_row = max(1, int(round(case.output.series_interval / self.dt)))
         self.t_wall0 = time.perf_counter()
-        self.out.mkdir(parents=True, exist_ok=True)
-        sc = self.sim.scene
-        self.writer = RunWriter(
-            self.out / "run.h5", case_to_dict(case), scene_text,
+        self.case_json = case_to_dict(case)
+        self.scene_text = scene_text
+        if self.mode == "resume":
+            self._resume()
+            return
+        self.writer = self._new_writer(scene_text)
+        c = case
+        self.st.t_max = c.run.settle + c.run.phase1_max + c.run.phase2_max
+        self.st.next_checkpoint = c.output.checkpoint_interval
+
+    def _new_writer(self, scene_text: str) -> RunWriter:
+        case, lay, sc = self.case, self.layout, self.sim.scene
+        return RunWriter(
+            self.out / "run.h5", self.case_json, scene_text,
             dict(body_kind=sc.kind, R1=sc.R1, R2=sc.R2, material=sc.material, mass=sc.mass,
                  floe_index=lay.floes, boom_index=lay.boom, plane_point=sc.plane_point,
                  plane_normal=sc.plane_normal, seg_a=sc.seg_a, seg_b=sc.seg_b, seg_radius=sc.seg_radius,
-                 static_names=names, link_rest=lay.link_rest, material_names=sc.material_names),
+                 static_names=self.sim.static_names(), link_rest=lay.link_rest,
+                 material_names=sc.material_names),
             dict(length=case.channel.length, width=case.channel.width, depth=case.channel.depth,
                  boom_x=case.channel.boom_x, barrier_x=case.barrier_x, walls=case.channel.walls,
                  cover_target_x=case.cover_target_x, boom_apex_x=lay.boom_apex_x))
-        self.next_snapshot = 0.0
-        self.last_feed = -1e9
+
+    # ------------------------------------------------------------ restart
+    def checkpoint(self):
+        """Write DIR/checkpoint.h5: the engine's full state and the driver's."""
+        self.writer.flush()
+        arrays, engine_host = self.sim.full_state()
+        self.st.wall_before += time.perf_counter() - self.t_wall0
+        self.t_wall0 = time.perf_counter()
+        host = dict(engine=engine_host, run=self.st, waiting=self.waiting, rng=self.rng.bit_generator.state,
+                    writer_rows=self.writer.rows, writer_snaps=self.writer.snaps)
+        write_checkpoint(self.out / CHECKPOINT, arrays, host, self.case_json, self.sim.step_count, self.sim.time)
+
+    def _resume(self):
+        arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json)
+        self.sim.restore(arrays, host["engine"])
+        self.st, self.waiting = host["run"], host["waiting"]
+        self.rng.bit_generator.state = host["rng"]
+        try:
+            self.writer = RunWriter.reopen(self.out / "run.h5", host["writer_rows"], host["writer_snaps"])
+        except OutputError as e:                 # run.h5 lost or damaged: rebuild its series from the checkpoint
+            sys.stderr.write(f"ticeboom: {e}; writing a new run.h5 with the checkpoint's series "
+                             "(the snapshots before the checkpoint are lost)\n")
+            (self.out / "run.h5").unlink(missing_ok=True)
+            self.writer = self._new_writer(self.scene_text)
+            for r in self.st.rows:
+                self.writer.add_row(r)
+            self.writer.flush()
+        self.t_wall0 = time.perf_counter()
 
     # ------------------------------------------------------------ stages
     def feed(self, t: float, x: np.ndarray, act: np.ndarray):
         """Insert floes on free lanes of the entry line at water speed."""
         c, lay = self.case, self.layout
-        if t - self.last_feed < c.feed.interval - 1e-9 or not self.waiting:
+        if t - self.st.last_feed < c.feed.interval - 1e-9 or not self.waiting:
             return
-        self.last_feed = t
+        self.st.last_feed = t
         rho = lay.R1 + lay.R2
         pitch = 2 * rho + 0.01
         m = wall_margin(c)
@@ -161,79 +296,124 @@ class FlumeRun:
 
     # ------------------------------------------------------------ loop
     def run(self) -> dict:
-        c, sim, st, lay = self.case, self.sim, self.st, self.layout
-        floe_mask = self.floe_mask
-        rho = lay.R1 + lay.R2
-        sim.set_water(cd=c.water.cd1, vw=0.0)
-        t_end1 = c.run.settle + c.run.phase1_max
-        t_max = t_end1 + c.run.phase2_max
-        current_on = False
+        """Run to a stopping rule; returns the summary (also DIR/summary.json)."""
+        if self.mode == "done":
+            return json.loads((self.out / "summary.json").read_text())
+        c, sim, st = self.case, self.sim, self.st
+        if self.mode == "new":
+            sim.set_water(cd=c.water.cd1, vw=0.0)
+        self.t_sim0, self.t_start = sim.time, time.perf_counter()
+        complete = True
         try:
-            while True:
-                L = sim.advance(self.steps_per_row)
-                t = sim.time
-                if not current_on and t >= c.run.settle - 1e-9:
-                    sim.set_water(cd=c.water.cd1, vw=c.water.vw1)
-                    current_on = True
-                s = sim.state()
-                act = s["active"] & floe_mask
-                x = s["x"]
-                if st.feeding and current_on:
-                    self.feed(t, x, s["active"])
-                self.remove_outflow(x, s["active"])
-                passed_now = int(np.count_nonzero(act & (x[:, 0] > lay.boom_apex_x + 0.3)))
-                st.passed = max(st.passed, passed_now + st.removed)
-                F = self.forces(L)
-                xa = x[act]
-                ext = cover_extent(xa, rho, c.channel.width)
-                speed = float(np.linalg.norm(s["v"][act], axis=1).mean()) if act.any() else 0.0
-                drag = float(sim.body_f_drag.to_numpy()[act, 0].sum())
-                e = sim.energy()
-                row = dict(time=t, phase=st.phase, drag_force=drag, floes_active=int(act.sum()),
-                           floes_passed=st.passed, mean_speed=speed, cover_edge=ext.edge_x,
-                           cover_length=ext.length_m, energy_balance_error=e.balance_error, **F)
-                self.writer.add_row(row)
-                st.rows.append(row)
-                if t >= self.next_snapshot - 1e-9:
-                    self.writer.add_snapshot(t, st.phase, "periodic", s)
-                    self.next_snapshot += c.output.snapshot_interval
-                self._progress(t, t_max, int(act.sum()))
-                # decisions
-                if st.phase == 1 and current_on:
-                    # feed while the cover (plus the floes still drifting to it) is short
-                    transit = act & (x[:, 0] < ext.edge_x) if np.isfinite(ext.edge_x) else act
-                    extra = transit.sum() * math.pi * rho ** 2 / (c.channel.width * 0.8)
-                    long_enough = np.isfinite(ext.edge_x) and ext.edge_x - extra <= c.cover_target_x + 0.25
-                    st.feeding = bool(self.waiting) and not long_enough
-                at_rest = current_on and speed < c.run.rest_speed
-                st.rest_since = (st.rest_since if st.rest_since is not None else t) if at_rest else None
-                rested = st.rest_since is not None and t - st.rest_since >= c.run.rest_hold - 1e-9
-                if st.phase == 1 and ((current_on and not st.feeding and rested) or t >= t_end1):
-                    self._end_phase1(t, s, ext)
-                    t_max = t + c.run.phase2_max
-                elif st.phase == 2:
-                    if st.passed >= c.run.fail_fraction * st.fed:
-                        st.stop_reason = "boom failed"
+            with _StopRequest() as stop:
+                while True:
+                    loads = sim.advance(self.steps_per_row)
+                    st.stop_reason = self.interval(loads)
+                    if not st.stop_reason and self.wall_limit is not None and \
+                            time.perf_counter() - self.t_start >= self.wall_limit:
+                        stop.signal = "wall limit"
+                    if not st.stop_reason and stop.signal:
+                        st.stop_reason = f"interrupted ({stop.signal}) at t = {sim.time:.1f} s (not at rest)"
+                        self.checkpoint()                # --resume continues from here
+                    elif not st.stop_reason and sim.time >= st.next_checkpoint - 1e-9:
+                        self.checkpoint()
+                        st.next_checkpoint += c.output.checkpoint_interval
+                    if st.stop_reason:
                         break
-                    if rested and t - st.phase1_end >= c.run.average:
-                        st.stop_reason = "at rest"
-                        break
-                    if t >= t_max - 1e-9:
-                        st.stop_reason = "phase2_max reached (not at rest)"
-                        break
-        except KeyboardInterrupt:                   # Ctrl-C: finish the outputs from the state reached
+        except KeyboardInterrupt:                   # a second Ctrl-C: outputs from the last row, no checkpoint
             if not st.rows:
-                self.writer.close(dict(stop_reason="interrupted", sim_time_s=sim.time))
+                self.writer.close_after_error(dict(stop_reason="interrupted", sim_time_s=sim.time))
                 raise
-            st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest)"
-        except BaseException:
-            self.writer.close(dict(stop_reason="error", sim_time_s=sim.time))
-            if self.progress:
-                sys.stderr.write("\n")
+            st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest; resume from the last checkpoint)"
+            complete = False
+        except InstabilityError as e:               # keep what was good: rows so far, the last checkpoint
+            self._end_progress()
+            self.writer.close_after_error(dict(stop_reason=f"unstable: {e}", sim_time_s=sim.time))
             raise
-        if self.progress:
-            sys.stderr.write("\n")
-        return self._finish()
+        except BaseException:
+            self._end_progress()
+            self.writer.close_after_error(dict(stop_reason="error", sim_time_s=sim.time))
+            raise
+        self._end_progress()
+        return self._finish(complete and not st.stop_reason.startswith("interrupted"))
+
+    def interval(self, L: np.ndarray) -> str:
+        """After one series interval: the stages of the module docstring.
+        Returns the stop reason, "" to go on."""
+        c, sim, st, lay = self.case, self.sim, self.st, self.layout
+        rho = lay.R1 + lay.R2
+        t = sim.time
+        if not st.current_on and t >= c.run.settle - 1e-9:
+            sim.set_water(cd=c.water.cd1, vw=c.water.vw1)
+            st.current_on = True
+        s = sim.state()
+        e = sim.energy()                          # of the state the steps reached, before the feed changes it
+        self.energy_guard(e, s)
+        act = s["active"] & self.floe_mask
+        x = s["x"]
+        if st.feeding and st.current_on:                                       # feed
+            self.feed(t, x, s["active"])
+        self.remove_outflow(x, s["active"])                                    # remove
+        passed_now = int(np.count_nonzero(act & (x[:, 0] > lay.boom_apex_x + 0.3)))   # measure
+        st.passed = max(st.passed, passed_now + st.removed)
+        F = self.forces(L)
+        ext = cover_extent(x[act], rho, c.channel.width)
+        speed = float(np.linalg.norm(s["v"][act], axis=1).mean()) if act.any() else 0.0
+        drag = float(sim.body_f_drag.to_numpy()[act, 0].sum())
+        row = dict(time=t, phase=st.phase, drag_force=drag, floes_active=int(act.sum()),                # record
+                   floes_passed=st.passed, mean_speed=speed, cover_edge=ext.edge_x,
+                   cover_length=ext.length_m, energy_balance_error=e.balance_error, **F)
+        self.writer.add_row(row)
+        st.rows.append(row)
+        if t >= st.next_snapshot - 1e-9:
+            self.writer.add_snapshot(t, st.phase, "periodic", s)
+            st.next_snapshot += c.output.snapshot_interval
+        self._progress(t, st.t_max, int(act.sum()))
+        return self.decide(t, x, act, ext, speed, s)
+
+    def decide(self, t, x, act, ext, speed, s) -> str:
+        """Phase change or stop (module docstring). Returns the stop reason or ""."""
+        c, st = self.case, self.st
+        rho = self.layout.R1 + self.layout.R2
+        if st.phase == 1 and st.current_on:
+            # feed while the cover (plus the floes still drifting to it) is short
+            transit = act & (x[:, 0] < ext.edge_x) if np.isfinite(ext.edge_x) else act
+            extra = transit.sum() * math.pi * rho ** 2 / (c.channel.width * 0.8)
+            long_enough = np.isfinite(ext.edge_x) and ext.edge_x - extra <= c.cover_target_x + 0.25
+            st.feeding = bool(self.waiting) and not long_enough
+        at_rest = st.current_on and speed < c.run.rest_speed
+        st.rest_since = (st.rest_since if st.rest_since is not None else t) if at_rest else None
+        rested = st.rest_since is not None and t - st.rest_since >= c.run.rest_hold - 1e-9
+        if st.phase == 1 and ((st.current_on and not st.feeding and rested)
+                              or t >= c.run.settle + c.run.phase1_max - 1e-9):
+            self._end_phase1(t, s, ext)
+            st.t_max = t + c.run.phase2_max
+        elif st.phase == 2:
+            if st.passed >= c.run.fail_fraction * st.fed:
+                return "boom failed"
+            if rested and t - st.phase1_end >= c.run.average:
+                return "at rest"
+            if t >= st.t_max - 1e-9:
+                return "phase2_max reached (not at rest)"
+        return ""
+
+    def energy_guard(self, e, s: dict):
+        """Stop a run that creates energy (the kernel already stops NaN,
+        runaway speeds and deep overlaps at the step they happen): the
+        balance error above numerics.energy_tolerance and the energy created
+        above that fraction of the ice's kinetic energy at the water speed
+        (a floor: early in a run the error's scale is tiny)."""
+        c = self.case
+        tol, err = c.numerics.energy_tolerance, e.balance_error
+        act = s["active"]
+        e_ref = 0.5 * float(self.sim.scene.mass[act].sum()) * max(c.water.vw1, c.water.vw2, 0.05) ** 2
+        if err > tol and abs(e.residual) > tol * e_ref:
+            v = np.linalg.norm(s["v"], axis=1) * s["active"]
+            raise InstabilityError(
+                f"step {self.sim.step_count} (t = {self.sim.time:.6g} s): the energy balance error {err:.3g} "
+                f"exceeds numerics.energy_tolerance = {tol}; the fastest body is {int(np.argmax(v))} at "
+                f"{v.max():.3g} m/s; the likely cause is a time step too large for the contact stiffness "
+                f"(numerics.dt = {self.dt} s)")
 
     def _end_phase1(self, t, s, ext):
         c, sim, st = self.case, self.sim, self.st
@@ -249,7 +429,11 @@ class FlumeRun:
         st.phase1_end = t
         st.rest_since = None
 
-    def _finish(self) -> dict:
+    def _end_progress(self):
+        if self.progress:
+            sys.stderr.write("\n")
+
+    def _finish(self, complete: bool = True) -> dict:
         c, sim, st, lay = self.case, self.sim, self.st, self.layout
         s = sim.state()
         act = s["active"] & self.floe_mask
@@ -275,12 +459,16 @@ class FlumeRun:
             length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
             phase1_length_m=st.cover1.length_m if st.cover1 else float("nan"),
             floe_count=int(act.sum()), floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
-            boom_held=bool(held), stop_reason=st.stop_reason, phase1_end_s=st.phase1_end,
+            boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
             energy_balance_error=e.balance_error, sim_time_s=sim.time,
-            wall_time_s=time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
+            wall_time_s=st.wall_before + time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
             rebuilds=sim.rebuild_count)
-        self.writer.close(summary)
-        (self.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        self.writer.close(summary, complete)
+        tmp = self.out / "summary.json.tmp"                # written last, atomically: its presence means done
+        tmp.write_text(json.dumps(summary, indent=1))
+        os.replace(tmp, self.out / "summary.json")
+        if complete:                                         # finished: nothing to resume
+            (self.out / CHECKPOINT).unlink(missing_ok=True)
         try:
             from .plots import plot_forces
             plot_forces(self.out / "run.h5", self.out / "forces.png", title=c.name)
@@ -298,22 +486,30 @@ class FlumeRun:
         if not self.progress:
             return
         el = time.perf_counter() - self.t_wall0
-        rate = t / el if el > 0 else 0.0
+        rate = (t - self.t_sim0) / el if el > 0 else 0.0
         eta = (t_max - t) / rate if rate > 0 else float("inf")
         sys.stderr.write(f"\r  phase {self.st.phase}  t = {t:7.1f} s  floes {floes:5d}  "
                          f"{rate:6.3f} sim-s/s  ETA <= {eta / 60:6.1f} min ")
         sys.stderr.flush()
 
 
-def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True) -> dict:
+def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True,
+             resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
     """Run a validated case; write out/run.h5, out/summary.json, out/forces.png
-    and (render_final) out/frames/ with a Fig. 3 frame of the end of the run."""
-    return FlumeRun(case, Path(out), scene_text, progress, render_final).run()
+    and (render_final) out/frames/ with a Fig. 3 frame of the end of the run.
+
+    An output folder that already holds a run is refused (OutputExistsError)
+    unless overwrite (start again) or resume (continue from its checkpoint;
+    a finished run returns its summary; no checkpoint: start again).
+    wall_limit [s]: stop cleanly with a checkpoint after this much wall
+    time (a batch job's limit); resume continues it."""
+    return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit).run()
 
 
-def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True) -> dict:
+def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True,
+                   resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
     case = load_case(path, overrides)
-    return run_case(case, out, Path(path).read_text(), progress, render_final)
+    return run_case(case, out, Path(path).read_text(), progress, render_final, resume, overwrite, wall_limit)
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -17,8 +17,8 @@ naming the file, the key, the value and what is allowed. SI units.
                 cable_stiffness, cable_damping
     [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing
     [run]       phase1_max, phase2_max, rest_speed, rest_hold, average, fail_fraction, settle
-    [numerics]  dt, skin, max_neighbours, threads
-    [output]    series_interval, snapshot_interval, probes, probe_diameter
+    [numerics]  dt, skin, max_neighbours, threads, energy_tolerance, check_dt
+    [output]    series_interval, snapshot_interval, probes, probe_diameter, checkpoint_interval
 """
 from __future__ import annotations
 
@@ -116,6 +116,8 @@ class NumericsTable:
     skin: float = 0.012                   # m: drifting ice moves 0.2 mm a step; a wide skin means few rebuilds
     max_neighbours: int = 32
     threads: int = 0                      # 0: Taichi's default
+    energy_tolerance: float = 0.05        # the run stops if the energy balance error exceeds this [-]
+    check_dt: bool = True                 # refuse dt above the stability limit (false: stress tests only)
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,7 @@ class Output:
     snapshot_interval: float = 5.0        # s between body snapshots
     probes: int = 1000                    # thickness probe points
     probe_diameter: float = 0.03          # m
+    checkpoint_interval: float = 30.0     # s of simulated time between checkpoints (restart files)
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,7 @@ class Case:
         return self.channel.boom_x - self.channel.cover_upstream
 
 
+REQUIRED = ("name", "channel", "water")        # in a scene file; every other table has defaults
 TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTable, "boom": Boom,
           "feed": Feed, "run": Run, "numerics": NumericsTable, "output": Output}
 
@@ -195,6 +199,10 @@ def _check_value(key, value, typ, source):
     elif typ is str:
         if not isinstance(value, str):
             raise SceneError(key, value, "a string", source)
+    elif typ is bool:
+        if not isinstance(value, bool):
+            raise SceneError(key, value, "true or false", source)
+        return value
     if key in CHOICES:
         if value not in CHOICES[key]:
             raise SceneError(key, value, "one of " + ", ".join(repr(c) for c in CHOICES[key]), source)
@@ -208,8 +216,8 @@ def _check_value(key, value, typ, source):
 
 
 def _types(cls):
-    return {f.name: {"float": float, "int": int, "str": str}[f.type] for f in dataclasses.fields(cls)
-            if f.type in ("float", "int", "str")}
+    return {f.name: {"float": float, "int": int, "str": str, "bool": bool}[f.type] for f in dataclasses.fields(cls)
+            if f.type in ("float", "int", "str", "bool")}
 
 
 def case_from_dict(d: dict, source: str | None = None) -> Case:
@@ -262,6 +270,38 @@ def _check_case(c: Case, source):
                          f">= ice.diameter = {c.ice.diameter} (floes must not overlap)", source)
     if c.run.average > c.run.phase2_max:
         raise SceneError("run.average", c.run.average, f"<= run.phase2_max = {c.run.phase2_max}", source)
+    if c.boom.segment_diameter >= c.boom.segment_length:
+        raise SceneError("boom.segment_diameter", c.boom.segment_diameter,
+                         f"< boom.segment_length = {c.boom.segment_length} (a log longer than it is thick)", source)
+    if not c.boom.density < 1000.0:
+        raise SceneError("boom.density", c.boom.density, "< 1000 kg/m^3 (the logs must float)", source)
+    if c.numerics.check_dt and c.numerics.dt > (lim := stability_limit_of(c)):
+        raise SceneError("numerics.dt", c.numerics.dt,
+                         f"at most the stability limit {lim:.3g} s of this scene (2 sqrt(m/k_n) for its "
+                         f"lightest body, rim contacts included)", source)
+    if c.output.snapshot_interval < c.output.series_interval:
+        raise SceneError("output.snapshot_interval", c.output.snapshot_interval,
+                         f">= output.series_interval = {c.output.series_interval} s", source)
+    if c.numerics.dt > c.output.series_interval:
+        raise SceneError("numerics.dt", c.numerics.dt,
+                         f"<= output.series_interval = {c.output.series_interval} s", source)
+
+
+def stability_limit_of(c: Case) -> float:
+    """The builder's stability limit (builder.stability_limit) for this
+    case's floes and logs, with the default contact stiffness [s]."""
+    import numpy as np
+    from .builder import ContactParams, stability_limit
+    from .materials import RHO_ICE
+    from .shapes import capsule_mass_properties, disk_mass_properties
+    R2 = 0.5 * c.ice.thickness
+    R1 = 0.5 * c.ice.diameter - R2
+    r = 0.5 * c.boom.segment_diameter
+    floe = disk_mass_properties(R1, R2, RHO_ICE)
+    log = capsule_mass_properties(0.5 * c.boom.segment_length - r, r, c.boom.density)
+    mass = np.array([floe.mass, log.mass])
+    inertia = np.array([[p.inertia_transverse, p.inertia_transverse, p.inertia_axis] for p in (floe, log)])
+    return stability_limit(mass, np.array([R1, 0.5 * c.boom.segment_length - r]), inertia, ContactParams().kn)
 
 
 def load_case(path, overrides: dict | None = None) -> Case:
@@ -280,7 +320,12 @@ def load_case(path, overrides: dict | None = None) -> Case:
             d.setdefault(tab, {})[k] = value
         else:
             d[k] = value
-    return case_from_dict(d, source=str(path))
+    case = case_from_dict(d, source=str(path))
+    for key in REQUIRED:
+        if key not in d:
+            raise SceneError(key, None, f"present: a scene file states {', '.join(REQUIRED)} "
+                                        "(the case's name, its channel and its water)", str(path))
+    return case
 
 
 def case_to_dict(c: Case) -> dict:

@@ -54,6 +54,7 @@ class EnergyReport:
     balance_error: float
     elastic_tether: float = 0.0
     exchanged: float = 0.0
+    residual: float = 0.0          # E(t) - E(0) + D(t) - W(t) [J], the numerator of balance_error
 
     @property
     def stored(self) -> float:
@@ -549,6 +550,39 @@ class Simulation:
             raise SceneError("dt", dt, "> 0 s")
         self.dt[None] = dt
 
+    # ---------------------------------------------------------------- restart
+    _HOST = ("step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count")
+
+    def _fields(self) -> dict:
+        """Every Taichi field of this simulation, by attribute name."""
+        from taichi.lang.field import Field
+        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+
+    def full_state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """Everything the next step depends on, for an exact restart: every
+        device field (positions, velocities, orientations, angular
+        velocities, accelerations, contact lists and their tangential
+        history, drag-section sums, water and plane settings, energy
+        accumulators) as numpy arrays, and the host counters (step, time,
+        energy reference). restore() puts it back bit for bit."""
+        return ({k: f.to_numpy() for k, f in self._fields().items()},
+                {k: getattr(self, k) for k in self._HOST})
+
+    def restore(self, arrays: dict[str, np.ndarray], host: dict):
+        """Put back a full_state() of a simulation built from the same scene."""
+        fields = self._fields()
+        if set(arrays) != set(fields):
+            raise SceneError("checkpoint", sorted(set(arrays) ^ set(fields))[:5],
+                             "the fields of a simulation built from the same scene and ticeboom version")
+        for k, f in fields.items():
+            if tuple(arrays[k].shape) != tuple(f.to_numpy().shape):
+                raise SceneError(f"checkpoint.{k}", arrays[k].shape,
+                                 f"shape {f.to_numpy().shape}: a simulation built from the same scene")
+        for k, f in fields.items():
+            f.from_numpy(arrays[k])
+        for k in self._HOST:
+            setattr(self, k, host[k])
+
     # ---------------------------------------------------------------- read-back
     def state(self) -> dict[str, np.ndarray]:
         """Current state as numpy arrays: x (n,3) [m] at step n, v (n,3)
@@ -672,7 +706,7 @@ class Simulation:
         scale = diss + work_abs + self._ke_max
         err = abs(resid) / scale if scale > 0 else 0.0
         del e["drag_work_abs"]
-        return EnergyReport(time=self.time - self.dt[None], balance_error=err, **e)
+        return EnergyReport(time=self.time - self.dt[None], balance_error=err, residual=resid, **e)
 
 
 def _rotate_z(q: np.ndarray) -> np.ndarray:

@@ -1,0 +1,323 @@
+"""Reliability (issue 8): validated scene files, crash-safe output, exact
+restart, determinism across runs and thread counts, the instability guard,
+and clear errors about the output folder."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ticeboom import InstabilityError, SceneError
+from ticeboom.cli import main as cli_main
+from ticeboom.errors import OutputError, OutputExistsError
+from ticeboom.flume import build_flume
+from ticeboom.run import run_case, run_scene_file
+from ticeboom.scenefile import TABLES, _types, case_from_dict
+
+# A 4 m flume, 0.6 m wide, two logs: a few dozen floes, about 6,000 steps.
+TINY = """
+name = "tiny"
+seed = 3
+[channel]
+length = 4.0
+width = 0.6
+boom_x = 3.3
+barrier_upstream = 0.8
+cover_upstream = 2.6
+[water]
+cd1 = 0.03
+vw1 = 0.14
+cd2 = 0.05
+vw2 = 0.15
+[ice]
+max_floes = 120
+[boom]
+segments = 2
+sag = 0.2
+[feed]
+start = "prefill"
+[run]
+phase1_max = 3.0
+phase2_max = 3.0
+rest_speed = 0.003
+rest_hold = 0.5
+average = 0.5
+settle = 0.3
+[numerics]
+skin = 0.008
+[output]
+snapshot_interval = 1.0
+probes = 50
+checkpoint_interval = 1.0
+"""
+
+
+def scene(tmp_path, text=TINY, name="tiny.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def final(run_dir: Path):
+    """(last snapshot x, v, q, series) of a run."""
+    with h5py.File(run_dir / "run.h5", "r") as f:
+        g = f["snapshots"][sorted(f["snapshots"])[-1]]
+        return ({k: g[k][()] for k in ("x", "v", "q", "active")},
+                {k: f["series"][k][()] for k in f["series"]}, sorted(f["snapshots"]))
+
+
+def assert_same_run(a: Path, b: Path):
+    sa, ta, na = final(a)
+    sb, tb, nb = final(b)
+    assert na == nb
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+    for k in ta:
+        assert np.array_equal(ta[k], tb[k], equal_nan=True), k
+    ja, jb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for k in ja:
+        if k != "wall_time_s":
+            assert ja[k] == jb[k] or (ja[k] != ja[k] and jb[k] != jb[k]), k
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted tiny run (one thread, in this process)."""
+    d = tmp_path_factory.mktemp("ref")
+    p = scene(d)
+    summary = run_scene_file(p, d / "run", progress=False, render_final=False)
+    return p, d / "run", summary
+
+
+# ------------------------------------------------------------------ scene files
+BAD = [  # (replace, by, the field named in the message)
+    ("[channel]", "[chanel]", "chanel"),                                   # unknown table
+    ("length = 4.0", "lenght = 4.0", "channel.lenght"),                    # unknown key
+    ("width = 0.6", 'width = "wide"', "channel.width"),                     # wrong type
+    ("width = 0.6", "width = -0.6", "channel.width"),                       # negative size
+    ("[channel]", '[channel]\nwalls = "bumpy"', "channel.walls"),           # not a choice
+    ("cd2 = 0.05", "cd2 = -0.05", "water.cd2"),
+    ("max_floes = 120", "max_floes = 12.5", "ice.max_floes"),              # float for an integer
+    ('start = "prefill"', 'start = "pour"', "feed.start"),
+    ("rest_hold = 0.5", "rest_hold = 0.5\nfail_fraction = 2.0", "run.fail_fraction"),
+    ("seed = 3", "seed = -3", "seed"),
+    ("boom_x = 3.3", "boom_x = 40.0", "channel.barrier_upstream"),          # boom outside the channel
+    ("cover_upstream = 2.6", "cover_upstream = 0.2", "channel.cover_upstream"),   # impossible geometry
+    ("skin = 0.008", "skin = 0.008\ndt = 0.05", "numerics.dt"),            # dt above the stability limit
+    ("skin = 0.008", "skin = 0.008\ndt = nan", "numerics.dt"),
+    ("[ice]", "[ice]\nthickness = 0.2", "ice.thickness"),                  # thicker than wide
+    ("sag = 0.2", "sag = 0.2\ndensity = 1200.0", "boom.density"),           # logs that sink
+    ("[boom]", "[friction]\nice_flat = -0.3\n[boom]", "friction.ice_flat"),
+    ("skin = 0.008", 'skin = 0.008\ncheck_dt = "yes"', "numerics.check_dt"),
+    ("probes = 50", "probes = 50\nseries_interval = 2.0", "output.snapshot_interval"),
+    ("segments = 2", "segments = 0", "boom.segments"),
+    ('name = "tiny"', "name = 5", "name"),
+    ('name = "tiny"', "", "name"),                                          # missing key
+    ("[water]\ncd1 = 0.03\nvw1 = 0.14\ncd2 = 0.05\nvw2 = 0.15\n", "", "water"),   # missing section
+    ("sag = 0.2", "sag = 0.2\nsegment_length = 0.02", "boom.segment_diameter"),
+    ("average = 0.5", "average = 5.0", "run.average"),
+    ("[numerics]", "[numerics]\nmax_neighbours = 1000", "numerics.max_neighbours"),
+    ("width = 0.6", "width = 0.6\ndepth = 0.01", "ice.thickness"),          # ice thicker than the water
+    ("[channel]", "channel = [", "scene"),                                  # not TOML
+]
+
+
+@pytest.mark.parametrize("old, new, field", BAD, ids=[b[2] + f"-{i}" for i, b in enumerate(BAD)])
+def test_bad_scene_file_gives_its_message_and_exit_status_2(tmp_path, capsys, old, new, field):
+    assert old in TINY
+    p = scene(tmp_path, TINY.replace(old, new, 1))
+    rc = cli_main(["run", str(p), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"{field} = " in err and str(p) in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()                   # the run did not start
+
+
+def test_bad_scene_file_from_the_shell(tmp_path):
+    p = scene(tmp_path, TINY.replace("width = 0.6", "width = -0.6"))
+    out = subprocess.run([sys.executable, "-m", "ticeboom.cli", "run", str(p), "--quiet"],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 2
+    assert "channel.width = -0.6: > 0" in out.stderr and "Traceback" not in out.stderr
+
+
+KEYS = [(t, k, typ) for t, cls in TABLES.items() for k, typ in _types(cls).items()]
+VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
+                   st.text(max_size=8), st.lists(st.integers(), max_size=3), st.dictionaries(st.text(max_size=4),
+                                                                                           st.integers(), max_size=2))
+
+
+@st.composite
+def scene_dicts(draw):
+    d = {}
+    for _ in range(draw(st.integers(0, 6))):
+        t, k, typ = draw(st.sampled_from(KEYS))
+        good = {float: st.floats(-1e3, 1e3), int: st.integers(-10, 10**5), str: st.text(max_size=8),
+                bool: st.booleans()}[typ]
+        d.setdefault(t, {})[k] = draw(st.one_of(good, VALUES))
+    if draw(st.booleans()):
+        d[draw(st.sampled_from(["name", "seed", "description", "bogus", "channel"]))] = draw(VALUES)
+    return d
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scene_dicts())
+def test_random_scene_dicts_give_a_case_or_a_validation_error(d):
+    try:
+        case = case_from_dict(d, source="random.toml")
+    except SceneError as e:
+        assert e.field and "random.toml" in str(e)
+        return
+    try:
+        build_flume(case)              # an accepted case builds, or says why it cannot
+    except SceneError:
+        pass
+
+
+# ------------------------------------------------------------------ determinism and restart
+def test_same_scene_same_seed_same_results(reference, tmp_path):
+    p, ref, _ = reference
+    run_scene_file(p, tmp_path / "again", progress=False, render_final=False)
+    assert_same_run(ref, tmp_path / "again")
+
+
+def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path):
+    p, ref, ref_summary = reference
+    out = tmp_path / "split"
+    first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.5)
+    assert first["stop_reason"].startswith("interrupted (wall limit)") and not first["complete"]
+    assert (out / "checkpoint.h5").is_file()
+    with h5py.File(out / "run.h5", "r") as f:
+        assert f.attrs["complete"] == 0
+    done = run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert done["complete"] and done["steps"] == ref_summary["steps"]
+    assert not (out / "checkpoint.h5").exists()              # finished: nothing left to resume
+    assert_same_run(ref, out)
+    again = run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert again == done                                      # a finished run is not run again
+
+
+@pytest.mark.slow
+def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_path):
+    """Kill `ticeboom run` (all cores) at a random moment after its first
+    checkpoint; the file opens and is consistent; --resume (one thread, here)
+    completes it with the uninterrupted run's results."""
+    p, ref, _ = reference
+    out = tmp_path / "killed"
+    rng = np.random.default_rng()
+    delay = float(rng.uniform(0.0, 1.5))
+    proc = subprocess.Popen([sys.executable, "-m", "ticeboom.cli", "run", str(p), "--out", str(out), "--quiet",
+                             "--no-render"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.time()
+    while not (out / "checkpoint.h5").exists() and proc.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.02)
+    time.sleep(delay)
+    assert proc.poll() is None, f"the run ended before the kill (delay {delay:.2f} s)"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with h5py.File(out / "run.h5", "r") as f:                 # readable, consistent, marked incomplete
+        n = {k: f["series"][k].shape[0] for k in f["series"]}
+        assert len(set(n.values())) == 1 and n["time"] > 0
+        t = f["series"]["time"][()]
+        assert np.all(np.diff(t) > 0) and np.all(np.isfinite(t))
+        assert f.attrs["complete"] == 0
+        for k in f["snapshots"]:
+            assert f["snapshots"][k]["x"].shape[1] == 3
+    assert not (out / "summary.json").exists()                # nothing half-written looks complete
+    done = run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert done["complete"], f"delay {delay:.2f} s"
+    assert_same_run(ref, out)
+
+
+def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
+    p, _, _ = reference
+    out = tmp_path / "other"
+    run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.2)
+    with pytest.raises(SceneError, match=r"changed since it was written: water\.vw2"):
+        run_scene_file(p, out, {"water.vw2": 0.2}, progress=False, render_final=False, resume=True)
+
+
+# ------------------------------------------------------------------ guard and output errors
+def test_instability_guard_stops_before_nan_reaches_the_output(tmp_path, capsys):
+    text = TINY.replace("skin = 0.008", "skin = 0.008\ndt = 0.05\ncheck_dt = false") \
+               .replace("checkpoint_interval = 1.0", "checkpoint_interval = 0.5\nseries_interval = 0.1")
+    p = scene(tmp_path, text)
+    rc = cli_main(["run", str(p), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "unstable" in err and "step " in err and "likely cause" in err and "time step" in err
+    with h5py.File(tmp_path / "out" / "run.h5", "r") as f:
+        assert f.attrs["complete"] == 0
+        assert json.loads(f.attrs["summary_json"])["stop_reason"].startswith("unstable")
+        assert f["series"]["time"].shape[0] > 0
+        for k in ("time", "boom_force", "wall_force", "drag_force", "mean_speed", "energy_balance_error"):
+            assert np.all(np.isfinite(f["series"][k][()])), k
+        for k in f["snapshots"]:
+            assert np.all(np.isfinite(f["snapshots"][k]["x"][()]))
+
+
+def test_guard_catches_the_overlap_of_a_too_large_step():
+    with pytest.raises(InstabilityError, match="dt too large|time step too large"):
+        case = case_from_dict({"name": "x", "channel": {"length": 4.0, "width": 0.6, "boom_x": 3.3,
+                                                        "barrier_upstream": 0.8, "cover_upstream": 2.6},
+                               "water": {}, "boom": {"segments": 2, "sag": 0.2}, "ice": {"max_floes": 120},
+                               "feed": {"start": "prefill"}, "numerics": {"dt": 0.08, "check_dt": False}})
+        sb, _ = build_flume(case)
+        sim = sb.build()
+        sim.set_water(cd=0.05, vw=0.5)
+        sim.advance(2000)
+
+
+def test_existing_output_folder_is_refused(reference, tmp_path, capsys):
+    p, ref, _ = reference
+    rc = cli_main(["run", str(p), "--out", str(ref), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "already holds a run" in err and "--overwrite" in err and "--resume" in err
+    with pytest.raises(OutputExistsError):
+        run_scene_file(p, ref, progress=False)
+
+
+def test_unwritable_output_folder_is_a_clear_error(reference, tmp_path, capsys):
+    p, _, _ = reference
+    (tmp_path / "a_file").write_text("x")
+    rc = cli_main(["run", str(p), "--out", str(tmp_path / "a_file" / "run"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not writable" in err and "Traceback" not in err
+
+
+def test_disk_full_names_the_file_and_keeps_the_checkpoint(reference, tmp_path, monkeypatch):
+    """The disk fills up after the first checkpoint: the error says so, the
+    checkpoint is intact and --resume completes the run."""
+    import ticeboom.output as output
+    p, ref, _ = reference
+    out = tmp_path / "full"
+    real = output.h5py.File
+    state = {"writes": 0}
+
+    def file(path, mode="r", *a, **k):
+        if mode == "a" and (out / "checkpoint.h5").exists():
+            state["writes"] += 1
+            if state["writes"] > 2:
+                raise OSError(28, "No space left on device")
+        return real(path, mode, *a, **k)
+    monkeypatch.setattr(output.h5py, "File", file)
+    with pytest.raises(OutputError, match="No space left.*--resume"):
+        run_scene_file(p, out, progress=False, render_final=False)
+    monkeypatch.setattr(output.h5py, "File", real)
+    assert not (out / "summary.json").exists()
+    run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert_same_run(ref, out)
+
+
+def test_resume_and_overwrite_together_is_an_error(reference, tmp_path):
+    p, _, _ = reference
+    with pytest.raises(SceneError, match="--resume/--overwrite"):
+        run_case(case_from_dict({"name": "x", "channel": {}, "water": {}}), tmp_path, resume=True, overwrite=True)

@@ -1,0 +1,79 @@
+"""Checkpoints: the full state of a run, written atomically, for an exact restart.
+
+DIR/checkpoint.h5 holds
+
+    /fields/<name>   every device field of the Simulation (engine state and
+                     the static data it was built with), exactly as stored
+    /host            the run driver's state (phase, feed queue, random
+                     generator state, series rows so far, counters), pickled
+                     into a byte array: an internal format, read back only by
+                     the ticeboom version that wrote it
+    attrs            ticeboom_version, case_json (the parameters), step, time
+
+Writing goes to checkpoint.h5.tmp, is fsync'ed, then renamed over the old
+checkpoint, so at every moment DIR/checkpoint.h5 is either the previous
+complete checkpoint or the new complete one (POSIX rename is atomic).
+"""
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .errors import OutputError, SceneError
+
+NAME = "checkpoint.h5"
+
+
+def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case_json: dict, step: int,
+                     time: float):
+    """Atomically replace `path` with a checkpoint of `arrays` and `host`."""
+    from . import __version__
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(ticeboom_version=__version__, case_json=json.dumps(case_json, sort_keys=True),
+                           step=step, time=time)
+            g = f.create_group("fields")
+            for k, a in arrays.items():
+                g.create_dataset(k, data=a, compression="lzf" if a.size > 1024 else None)
+            f.create_dataset("host", data=np.frombuffer(pickle.dumps(host, protocol=5), np.uint8))
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"could not write the checkpoint {path}: {e}; the previous checkpoint is kept") from None
+
+
+def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray], dict, int, float]:
+    """(arrays, host, step, time) of a checkpoint written for the same case
+    by this ticeboom version; SceneError otherwise."""
+    from . import __version__
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            version = str(f.attrs["ticeboom_version"])
+            saved = json.loads(f.attrs["case_json"])
+            arrays = {k: np.asarray(f["fields"][k][()]) for k in f["fields"]}
+            host = pickle.loads(f["host"][()].tobytes())
+            step, time = int(f.attrs["step"]), float(f.attrs["time"])
+    except (OSError, KeyError) as e:
+        raise SceneError("checkpoint", str(path), f"a readable checkpoint written by ticeboom ({e})") from None
+    if version != __version__:
+        raise SceneError("checkpoint", str(path),
+                         f"a checkpoint of ticeboom {__version__} (it was written by {version})")
+    now = json.loads(json.dumps(case_json, sort_keys=True))
+    if saved != now:
+        diff = sorted(f"{t}.{k}" for t in now if isinstance(now[t], dict)
+                      for k in now[t] if saved.get(t, {}).get(k) != now[t][k])
+        diff += sorted(t for t in now if not isinstance(now[t], dict) and saved.get(t) != now[t])
+        raise SceneError("checkpoint", str(path),
+                         f"a checkpoint of the same scene: these values changed since it was written: "
+                         f"{', '.join(diff) or 'the layout'}")
+    return arrays, host, step, time
