@@ -1,18 +1,48 @@
-"""`ticeboom bench`: floe-steps per second on a dense settled pack.
+"""`ticeboom bench`: floe-steps per second on a dense settled pack, against
+LAMMPS on the same sphere pack (issue 7).
 
 Each (kind, size, threads) case runs in its own process, because Taichi's
-thread count is fixed at ti.init. A case: build (compile time), first step,
-settle, then time `steps` steps. Peak memory is the process' max RSS.
+thread count is fixed at ti.init. A case: build (field allocation and the
+rebuild kernel's compile), first step (the step kernel's compile), settle,
+then time `steps` steps (``advance(loads=False)``). Peak memory is the
+process' max RSS. The LAMMPS reference (ticeboom/lammps_ref.py) runs the
+same sphere pack with the same law, dt, skin, settle and timed steps on 1
+or 2 MPI processes, right after the ticeboom cases of the same (size,
+threads), so that both see the same machine load; it is skipped with a note
+when `lmp` is not installed.
+
+`python -m ticeboom.bench profile KIND N STEPS SETTLE THREADS` times one
+case with Taichi's kernel profiler (stage 1 contacts, stage 2 motion, list
+rebuild, load buffers) against the wall time of `advance` (the rest is the
+Python side: one kernel launch and a status read per step). KIND flume uses
+the quick rough flume (scenes/quick_rough.toml) with its prefilled floes.
 """
+from __future__ import annotations
+
 import json
 import os
+import platform
 import resource
+import shutil
 import subprocess
 import sys
 import time
 
+PAPER_FLOE_STEPS_PER_S = 7e4        # 4000 floes, 250,000 steps in 4 h (800 MHz Pentium 3)
+DEFAULT_SETTLE = {"disk": 300, "sphere": 2000}   # spheres (1.3 kg) ring longer than disks (0.2 kg)
 
-def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int) -> dict:
+
+def _state_summary(sim) -> dict:
+    e = sim.energy()
+    x = sim.state()["x"]
+    return dict(z_mean=float(x[:, 2].mean()), ke_translation=e.kinetic_translation,
+                ke_rotation=e.kinetic_rotation, energy_balance_error=e.balance_error)
+
+
+def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int, repeat: int = 1) -> dict:
+    """One case in this process: build, first step, settle, then `repeat`
+    consecutive timed runs of `steps` steps; the throughput is that of the
+    fastest run (the least disturbed by other load on the machine)."""
     from . import init
     from .packs import dense_pack
     init("cpu", threads=threads)
@@ -21,53 +51,261 @@ def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int) -> dic
     t1 = time.perf_counter()
     sim.advance(1, loads=False)
     t2 = time.perf_counter()
-    sim.advance(settle, loads=False)
+    sim.advance(max(0, settle - 1), loads=False)
     r0 = sim.rebuild_count
-    t3 = time.perf_counter()
-    sim.advance(steps, loads=False)
-    t4 = time.perf_counter()
-    return dict(kind="sphere" if sphere else "disk", bodies=n, threads=threads, steps=steps,
-                build_s=t1 - t0, first_step_s=t2 - t1, step_us=1e6 * (t4 - t3) / steps,
-                floe_steps_per_s=n * steps / (t4 - t3), rebuilds=sim.rebuild_count - r0,
-                contacts=sim.contact_count(),
+    runs = []
+    for _ in range(max(1, repeat)):
+        t3 = time.perf_counter()
+        sim.advance(steps, loads=False)
+        runs.append(time.perf_counter() - t3)
+    best = min(runs)
+    return dict(kind="sphere" if sphere else "disk", bodies=n, threads=threads, steps=steps, settle=settle,
+                repeat=len(runs), build_s=t1 - t0, first_step_s=t2 - t1, step_us=1e6 * best / steps,
+                floe_steps_per_s=n * steps / best, floe_steps_per_s_runs=[n * steps / t for t in runs],
+                rebuilds=sim.rebuild_count - r0, contacts=sim.contact_count(), **_state_summary(sim),
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
+# ---------------------------------------------------------------- profile
+def _profile_init(threads: int):
+    """ti.init as ticeboom.init does, plus the kernel profiler (own process)."""
+    import taichi as ti
+    from . import runtime
+    ti.init(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, log_level=ti.WARN, fast_math=False,
+            cpu_max_num_threads=int(threads), kernel_profiler=True)
+    runtime._state["arch"] = "x64"
+    return ti
+
+
+def _kernel_records(ti):
+    from taichi.lang import impl
+    prog = impl.get_runtime().prog
+    prog.sync_kernel_profiler()
+    prog.update_kernel_profiler()
+    return [(r.name, r.kernel_time * 1e-3) for r in prog.get_kernel_profiler_records()]
+
+
+def _classify(records) -> dict:
+    """Seconds per stage. The step kernel's last two parallel loops are stage 1
+    (contacts) and stage 2 (motion); its other tasks (status reset, water
+    section reset) are 'step, other'."""
+    import re
+    out = dict(contacts=0.0, motion=0.0, step_other=0.0, rebuild=0.0, loads=0.0, readback=0.0, other=0.0)
+    range_tasks = sorted({int(m.group(1)) for name, _ in records
+                          if (m := re.match(r"_step_kernel_c\d+_\d+_kernel_(\d+)_range_for", name))})
+    c_task, m_task = (range_tasks[-2], range_tasks[-1]) if len(range_tasks) >= 2 else (None, None)
+    for name, t in records:
+        m = re.match(r"_step_kernel_c\d+_\d+_kernel_(\d+)_", name)
+        if m:
+            k = int(m.group(1))
+            out["contacts" if k == c_task else "motion" if k == m_task else "step_other"] += t
+        elif name.startswith("_rebuild_kernel"):
+            out["rebuild"] += t
+        elif name.startswith("_clear_loads"):
+            out["loads"] += t
+        elif name.startswith(("tensor_to_ext_arr", "snode_reader", "ext_arr_to_tensor", "snode_writer",
+                              "matrix_to_ext_arr")):
+            out["readback"] += t
+        else:
+            out["other"] += t
+    return out
+
+
+def _flume_sim():
+    from pathlib import Path
+    from .flume import build_flume
+    from .scenefile import load_case
+    path = Path(__file__).resolve().parent.parent / "scenes" / "quick_rough.toml"
+    case = load_case(path, {})
+    sb, layout = build_flume(case)
+    return sb.build(), int(layout.prefilled)
+
+
+def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> dict:
+    """Per-stage kernel time of `steps` steps against advance()'s wall time,
+    with and without the per-step load buffers (loads=True/False)."""
+    ti = _profile_init(threads)
+    if kind == "flume":
+        sim, n = _flume_sim()
+        loads = True
+    else:
+        from .packs import dense_pack
+        sim = dense_pack(n, sphere=(kind == "sphere")).build()
+        loads = False
+    sim.advance(max(1, settle), loads=loads)
+    res = dict(kind=kind, bodies=n, threads=threads, steps=steps, settle=settle)
+    for with_loads in ([True, False] if loads else [False, True]):
+        ti.profiler.clear_kernel_profiler_info()
+        r0 = sim.rebuild_count
+        t0 = time.perf_counter()
+        sim.advance(steps, loads=with_loads)
+        wall = time.perf_counter() - t0
+        st = _classify(_kernel_records(ti))
+        kern = sum(st.values())
+        key = "loads" if with_loads else "no_loads"
+        res[key] = dict(wall_s=wall, step_us=1e6 * wall / steps, rebuilds=sim.rebuild_count - r0,
+                        stages_s=st, python_s=max(0.0, wall - kern),
+                        shares={k: v / wall for k, v in list(st.items()) + [("python", max(0.0, wall - kern))]})
+    res["contacts"] = sim.contact_count()
+    return res
+
+
+# ---------------------------------------------------------------- driver
+def machine_info() -> dict:
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        cpu = platform.processor() or "unknown"
+    import taichi
+    return dict(node=os.uname().nodename, cpu=cpu, cpu_count=os.cpu_count(), os=platform.platform(),
+                python=platform.python_version(), taichi=".".join(map(str, taichi.__version__)))
+
+
+def _subprocess_case(kind, n, steps, settle, th, repeat=1, cold=False) -> dict:
+    cmd = [sys.executable, "-m", "ticeboom.bench", kind, str(n), str(steps), str(settle), str(th), str(repeat)]
+    env = os.environ | {"TI_LOG_LEVEL": "warn"} | ({"TI_OFFLINE_CACHE": "0"} if cold else {})
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if out.returncode != 0:
+        raise RuntimeError(f"bench case {kind} n={n} threads={th} failed:\n{out.stderr[-2000:]}")
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    row["load_avg_1min"] = os.getloadavg()[0]
+    return row
+
+
+def lammps_note(want) -> tuple[str | None, str | None]:
+    """(path of lmp or None, note when the comparison is skipped)."""
+    if want is False:
+        return None, "skipped: --no-lammps"
+    from .lammps_ref import lammps_binary
+    lmp = lammps_binary()
+    if lmp is None:
+        return None, ("skipped: LAMMPS not installed (`lmp` not on PATH; Debian: apt-get install lammps); "
+                      "the sphere-mode comparison needs it")
+    return lmp, None
+
+
 def main(args) -> int:
-    rows = []
-    for kind in args.kinds:
-        for n in args.sizes:
-            for th in args.threads:
-                cmd = [sys.executable, "-m", "ticeboom.bench", kind, str(n), str(args.steps),
-                       str(args.settle), str(th)]
-                out = subprocess.run(cmd, capture_output=True, text=True, env=os.environ | {"TI_LOG_LEVEL": "warn"})
-                if out.returncode != 0:
-                    print(out.stderr[-2000:], file=sys.stderr)
+    steps, json_out = args.steps, args.json
+    repeat = getattr(args, "repeat", 1) or 1
+    cold = bool(getattr(args, "cold", False))
+    kinds = list(args.kinds)
+    settle = {k: (args.settle if args.settle is not None else DEFAULT_SETTLE[k]) for k in ("disk", "sphere")}
+    lmp, note = lammps_note(getattr(args, "lammps", None))
+    rows, lrows = [], []
+    log = (lambda *a: print(*a, file=sys.stderr, flush=True)) if json_out else (lambda *a: print(*a, flush=True))
+    for n in args.sizes:
+        for th in args.threads:
+            for kind in kinds:
+                try:
+                    row = _subprocess_case(kind, n, steps, settle[kind], th, repeat, cold)
+                except RuntimeError as e:
+                    print(e, file=sys.stderr)
                     return 1
-                row = json.loads(out.stdout.strip().splitlines()[-1])
                 rows.append(row)
-                if not args.json:
-                    print(f"{row['kind']:6s} n={row['bodies']:6d} threads={th}  "
-                          f"{row['floe_steps_per_s']:10.3e} floe-steps/s  {row['step_us']:8.1f} us/step  "
-                          f"build {row['build_s']:.1f} s  first step {row['first_step_s']:.2f} s  "
-                          f"rebuilds {row['rebuilds']}  contacts {row['contacts']}  "
-                          f"peak {row['peak_rss_mb']:.0f} MB", flush=True)
-    by = {(r["kind"], r["bodies"], r["threads"]): r["floe_steps_per_s"] for r in rows}
-    ratios = {f"disk/sphere n={n} t={t}": by[("disk", n, t)] / by[("sphere", n, t)]
-              for (k, n, t) in by if k == "disk" and ("sphere", n, t) in by}
-    paper = 7e4  # floe-steps/s: 4000 floes, 250,000 steps in 4 h (SPEC)
-    result = dict(machine=os.uname().nodename, cpu_count=os.cpu_count(), cases=rows, ratios=ratios,
-                  paper_floe_steps_per_s=paper,
-                  lammps="not run: LAMMPS comparison is part of issue 7 (not built yet)")
-    if args.json:
+                log(f"{row['kind']:6s} n={n:6d} threads={th}  {row['floe_steps_per_s']:10.3e} floe-steps/s  "
+                    f"{row['step_us']:9.1f} us/step  build {row['build_s']:.1f} s  first step "
+                    f"{row['first_step_s']:.2f} s  rebuilds {row['rebuilds']}  contacts {row['contacts']}  "
+                    f"peak {row['peak_rss_mb']:.0f} MB")
+            if lmp and "sphere" in kinds:
+                from .lammps_ref import run_lammps
+                try:
+                    lr = run_lammps(n, steps, settle["sphere"], procs=th, lmp=lmp, repeat=repeat)
+                except (RuntimeError, FileNotFoundError, subprocess.SubprocessError) as e:
+                    lr = dict(bodies=n, threads=th, error=str(e)[-1000:])
+                lr["load_avg_1min"] = os.getloadavg()[0]
+                lrows.append(lr)
+                if "error" in lr:
+                    log(f"LAMMPS n={n} procs={th}: {lr['error']}")
+                else:
+                    log(f"LAMMPS n={n:6d} procs={th}    {lr['particle_steps_per_s']:10.3e} particle-steps/s  "
+                        f"loop {lr['loop_s']:.2f} s  neighbour builds {lr['neighbor_builds']}")
+    by = {(r["kind"], r["bodies"], r["threads"]): r for r in rows}
+    disk_sphere = {f"n={n} t={t}": by[("disk", n, t)]["floe_steps_per_s"] / by[("sphere", n, t)]["floe_steps_per_s"]
+                   for (k, n, t) in by if k == "disk" and ("sphere", n, t) in by}
+    vs_lammps, physics = {}, {}
+    for lr in lrows:
+        s = by.get(("sphere", lr["bodies"], lr["threads"]))
+        if s is None or "error" in lr:
+            continue
+        key = f"n={lr['bodies']} t={lr['threads']}"
+        vs_lammps[key] = s["floe_steps_per_s"] / lr["particle_steps_per_s"]
+        physics[key] = dict(z_mean_ticeboom=s["z_mean"], z_mean_lammps=lr["z_mean"],
+                            ke_translation_ticeboom=s["ke_translation"], ke_translation_lammps=lr["ke_translation"],
+                            ke_rotation_ticeboom=s["ke_rotation"], ke_rotation_lammps=lr["ke_rotation"],
+                            rebuilds_ticeboom=s["rebuilds"], neighbor_builds_lammps=lr["neighbor_builds"])
+    result = dict(machine=machine_info(), steps=steps, repeat=repeat, settle=settle,
+                  offline_cache="off (cold compile)" if cold else "on (first step may load cached kernels)", cases=rows,
+                  lammps=lrows if lmp else note,
+                  ratios=dict(disk_over_sphere=disk_sphere, ticeboom_sphere_over_lammps=vs_lammps),
+                  physics_check=physics, paper_floe_steps_per_s=PAPER_FLOE_STEPS_PER_S,
+                  notes=["floe-steps/s = bodies x timed steps / wall time of advance(steps, loads=False); "
+                         "the fastest of `repeat` consecutive timed runs (LAMMPS: of as many `run` commands)",
+                         "LAMMPS: same pack, law, dt, skin, settle and timed steps; gamma_n = eta/m_eff",
+                         "the machine is shared: compare numbers of one run only"])
+    if lmp is None:
+        result["lammps_note"] = note
+    if json_out:
         print(json.dumps(result, indent=1))
     else:
-        for k, v in ratios.items():
-            print(f"ratio {k}: {v:.2f}")
-        print(f"paper (800 MHz Pentium 3): {paper:.1e} floe-steps/s")
+        if note:
+            print(f"LAMMPS: {note}")
+        for k, v in disk_sphere.items():
+            print(f"disk/sphere {k}: {v:.3f}")
+        for k, v in vs_lammps.items():
+            print(f"ticeboom/LAMMPS (spheres) {k}: {v:.3f}")
+        print(f"paper (800 MHz Pentium 3): {PAPER_FLOE_STEPS_PER_S:.1e} floe-steps/s")
     return 0
 
 
+def markdown(result: dict) -> str:
+    """Tables of a `ticeboom bench --json` result: throughput per case, the
+    LAMMPS reference and the ratios (floe-steps/s)."""
+    by = {(r["kind"], r["bodies"], r["threads"]): r for r in result["cases"]}
+    lam = {(r["bodies"], r["threads"]): r for r in result["lammps"]} if isinstance(result["lammps"], list) else {}
+    keys = sorted({(n, t) for (_, n, t) in by} | set(lam))
+    head = ("| bodies | threads | disks [floe-steps/s] | spheres [floe-steps/s] | LAMMPS spheres [particle-steps/s] "
+            "| disk / sphere | ticeboom / LAMMPS (spheres) | rebuilds disk / sphere / LAMMPS | paper [floe-steps/s] |")
+    lines = [head, "|" + "---|" * 9]
+    fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
+    for n, t in keys:
+        d, s, lr = by.get(("disk", n, t)), by.get(("sphere", n, t)), lam.get((n, t))
+        dv = d["floe_steps_per_s"] if d else None
+        sv = s["floe_steps_per_s"] if s else None
+        lv = lr.get("particle_steps_per_s") if lr else None
+        lines.append(f"| {n} | {t} | {fmt(dv)} | {fmt(sv)} | {fmt(lv)} | "
+                     f"{fmt(dv / sv) if dv and sv else '-'} | {fmt(sv / lv) if sv and lv else '-'} | "
+                     f"{d['rebuilds'] if d else '-'} / {s['rebuilds'] if s else '-'} / "
+                     f"{lr.get('neighbor_builds', '-') if lr else '-'} | "
+                     f"{fmt(result['paper_floe_steps_per_s']) if n == 4000 else ''} |")
+    lines += ["", "| kind | bodies | threads | build [s] | first step (compile) [s] | us / step | peak RSS [MB] |",
+              "|---|---|---|---|---|---|---|"]
+    for (k, n, t), r in sorted(by.items()):
+        lines.append(f"| {k} | {n} | {t} | {r['build_s']:.1f} | {r['first_step_s']:.1f} | {r['step_us']:.0f} | "
+                     f"{r['peak_rss_mb']:.0f} |")
+    if result.get("physics_check"):
+        lines += ["", "| case | mean height ticeboom / LAMMPS [m] | translational KE ticeboom / LAMMPS [J] "
+                  "| rotational KE ticeboom / LAMMPS [J] |", "|---|---|---|---|"]
+        for k, p in result["physics_check"].items():
+            lines.append(f"| {k} | {p['z_mean_ticeboom']:.5f} / {p['z_mean_lammps']:.5f} | "
+                         f"{p['ke_translation_ticeboom']:.3g} / {p['ke_translation_lammps']:.3g} | "
+                         f"{p['ke_rotation_ticeboom']:.3g} / {p['ke_rotation_lammps']:.3g} |")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
-    kind, n, steps, settle, th = sys.argv[1:6]
-    print(json.dumps(run_case(int(n), kind == "sphere", int(steps), int(settle), int(th))))
+    if sys.argv[1] == "table":
+        with open(sys.argv[2]) as f:
+            print(markdown(json.load(f)))
+        sys.exit(0)
+    if sys.argv[1] == "profile":
+        kind, n, steps, settle, th = sys.argv[2:7]
+        print(json.dumps(profile_case(kind, int(n), int(steps), int(settle), int(th))))
+    else:
+        kind, n, steps, settle, th = sys.argv[1:6]
+        rep = int(sys.argv[6]) if len(sys.argv) > 6 else 1
+        print(json.dumps(run_case(int(n), kind == "sphere", int(steps), int(settle), int(th), rep)))
