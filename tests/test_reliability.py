@@ -237,6 +237,27 @@ def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_p
     assert_same_run(ref, out)
 
 
+@pytest.mark.slow
+def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, tmp_path):
+    p, ref, _ = reference
+    out = tmp_path / "ctrl_c"
+    proc = subprocess.Popen([sys.executable, "-m", "ticeboom.cli", "run", str(p), "--out", str(out), "--quiet",
+                             "--no-render", "--threads", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    t0 = time.time()
+    while not (out / "checkpoint.h5").exists() and proc.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.02)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["stop_reason"].startswith("interrupted (SIGINT)") and not s["complete"]
+    assert (out / "checkpoint.h5").is_file() and "Traceback" not in stderr
+    run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert_same_run(ref, out)
+
+
 def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
     p, _, _ = reference
     out = tmp_path / "other"

@@ -172,10 +172,10 @@ class FlumeRun:
         self.render_final = render_final
         self.out = Path(out)
         self.progress = progress
+        self.sb, self.layout = build_flume(case)         # a scene that cannot be built stops here
         self.mode = prepare_output(self.out, resume, overwrite)
         if self.mode == "done":
             return
-        self.sb, self.layout = build_flume(case)
         self.sim = self.sb.build()
         self.rng = np.random.default_rng(case.seed + 1_000_003)
         names = self.sim.static_names()
