@@ -1,7 +1,8 @@
 """Scene files: the CRREL flume cases as readable TOML, validated on load.
 
 A scene file has a few top-level keys (name, description, seed) and one
-table per part of the case. Every key has a default (the paper's value
+table per part of the case. A file must state `name`, `[channel]` and
+`[water]` (REQUIRED); every other key has a default (the paper's value
 where the paper gives one), so a file only states what differs. Unknown
 tables or keys, wrong types and values out of range raise SceneError
 naming the file, the key, the value and what is allowed. SI units.
