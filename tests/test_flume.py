@@ -173,9 +173,12 @@ def short_flume(walls: str) -> dict:
 @pytest.fixture(scope="module")
 def short_runs(tmp_path_factory):
     out = {}
-    for walls in ("rough", "smooth"):
+    for walls in ("rough", "smooth", "frictionless"):
         d = tmp_path_factory.mktemp(walls)
-        out[walls] = (run_case(case_from_dict(short_flume(walls)), d, progress=False), d)
+        case = short_flume("smooth" if walls == "frictionless" else walls)
+        if walls == "frictionless":
+            case["friction"] = {"wall": 0.0}
+        out[walls] = (run_case(case_from_dict(case), d, progress=False, render_final=walls == "rough"), d)
     return out
 
 
@@ -286,3 +289,26 @@ def test_an_interrupted_run_still_writes_its_outputs(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 1400
     with h5py.File(tmp_path / "run.h5") as f:
         assert f["series/time"].shape[0] == 14 and "summary_json" in f.attrs
+
+
+@pytest.mark.slow
+def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short_runs, tmp_path):
+    """Issue 5: with frictionless plane walls nothing but the boom can hold
+    the cover, so the force through it grows linearly, f* = x*."""
+    from ticeboom.jamtheory import analyze_run, equilibrium_snapshot, section_force
+    s, d = short_runs["frictionless"]
+    assert s["boom_held"] and s["stop_reason"] == "at rest", s
+    assert abs(s["wall_force_N"]) < 1e-6 * s["boom_force_N"]
+    assert s["boom_force_N"] == pytest.approx(s["under_ice_drag_N"], rel=0.03)
+    j = analyze_run(d, tmp_path)
+    assert abs(j.mu1) < 1e-6 and abs(j.mu) < 1e-6
+    x, f = np.array(j.fig8_x_star), np.array(j.fig8_f_star)
+    inner = (x > 0.5) & (x < (j.head_x_m - j.edge_x_m) / j.width_m - 0.5)   # away from the loose edge and the head
+    slope = np.polyfit(x[inner], f[inner], 1)[0]
+    assert slope == pytest.approx(1.0, abs=0.2)                                # f* = x*: the drag is tau per unit area
+    snap = equilibrium_snapshot(d)
+    for xs_star in (0.4, 0.6, 0.8):
+        xs = j.edge_x_m + xs_star * (j.head_x_m - j.edge_x_m)
+        through = section_force(snap["x"], snap["pair_i"], snap["pair_j"], snap["pair_force"], xs)
+        drag_upstream = snap["drag"][(snap["x"][:, 0] <= xs), 0].sum()
+        assert through == pytest.approx(drag_upstream, rel=0.05, abs=0.02 * s["boom_force_N"])

@@ -165,8 +165,12 @@ def analyze(path, porosity: float = 0.5) -> JamTheory:
 
 
 def eq7(x_star, mu1):
-    """Eq. 7: f* = (1 - exp(-2 mu1 x*)) / (2 mu1)."""
-    return (1.0 - np.exp(-2.0 * mu1 * np.asarray(x_star))) / (2.0 * mu1)
+    """Eq. 7: f* = (1 - exp(-2 mu1 x*)) / (2 mu1); f* = x* for mu1 = 0
+    (frictionless walls: the boom holds all the drag)."""
+    x_star = np.asarray(x_star, dtype=float)
+    if abs(mu1) < 1e-12:
+        return x_star
+    return -np.expm1(-2.0 * mu1 * x_star) / (2.0 * mu1)
 
 
 def plot(j: JamTheory, out: Path, title: str = ""):
