@@ -28,16 +28,3 @@ def test_cli_reports_bad_input_with_exit_status_2():
                          capture_output=True, text=True)
     assert out.returncode == 2
     assert "ticeboom: error:" in out.stderr and "Traceback" not in out.stderr
-
-
-def test_bench_json_has_the_figures():
-    out = subprocess.run([sys.executable, "-m", "ticeboom.cli", "bench", "--json", "--sizes", "100",
-                          "--threads", "1", "--steps", "5", "--settle", "5"],
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    doc = json.loads(out.stdout[out.stdout.index("{"):])
-    kinds = {c["kind"] for c in doc["cases"]}
-    assert kinds == {"disk", "sphere"}
-    for c in doc["cases"]:
-        assert c["floe_steps_per_s"] > 0 and c["build_s"] > 0 and c["first_step_s"] > 0
-    assert "disk/sphere n=100 t=1" in doc["ratios"]

@@ -1,0 +1,102 @@
+"""`ticeboom bench`, the LAMMPS reference writer and the stability bisection
+(issue 7). Light: one small bench run in subprocesses, one tiny in-process scene."""
+import json
+import math
+import re
+import subprocess
+import sys
+from argparse import Namespace
+
+import numpy as np
+
+from ticeboom import bench, lammps_ref, stability
+from ticeboom.packs import dense_pack
+
+
+def test_bench_json_keys():
+    out = subprocess.run([sys.executable, "-m", "ticeboom.cli", "bench", "--json", "--sizes", "200", "--threads", "1",
+                          "--steps", "20", "--settle", "10", "--kinds", "disk", "sphere"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    for key in ("machine", "cases", "lammps", "ratios", "physics_check", "paper_floe_steps_per_s", "settle"):
+        assert key in r
+    assert r["machine"]["cpu"] and r["machine"]["cpu_count"] >= 1
+    kinds = sorted(c["kind"] for c in r["cases"])
+    assert kinds == ["disk", "sphere"]
+    for c in r["cases"]:
+        for key in ("build_s", "first_step_s", "floe_steps_per_s", "peak_rss_mb", "rebuilds", "z_mean"):
+            assert key in c and c[key] >= 0
+        assert c["bodies"] == 200 and c["threads"] == 1
+    assert set(r["ratios"]["disk_over_sphere"]) == {"n=200 t=1"}
+    if isinstance(r["lammps"], list):                      # lmp installed: same pack, same physics
+        lr = r["lammps"][0]
+        assert lr["atoms"] == 200 and lr["steps"] == 20
+        pc = r["physics_check"]["n=200 t=1"]
+        assert abs(pc["z_mean_ticeboom"] - pc["z_mean_lammps"]) < 1e-3
+        assert r["ratios"]["ticeboom_sphere_over_lammps"]["n=200 t=1"] > 0
+    else:
+        assert r["lammps"].startswith("skipped")
+
+
+def test_lammps_skipped_with_note(monkeypatch, capsys):
+    monkeypatch.setattr(lammps_ref.shutil, "which", lambda name: None)
+    args = Namespace(json=True, sizes=[200], threads=[1], kinds=[], steps=5, settle=1, lammps=None)
+    assert bench.main(args) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["lammps"].startswith("skipped: LAMMPS not installed")
+    assert r["lammps_note"] == r["lammps"]
+
+
+def test_lammps_input_matches_pack(tmp_path):
+    n = 50
+    scene = dense_pack(n, sphere=True).freeze()
+    inp = lammps_ref.write_inputs(n, tmp_path, steps=10, settle=5)
+    data = (tmp_path / "data.pack").read_text()
+    assert re.search(rf"^{n} atoms$", data, re.M)
+    atoms = data.split("Atoms # sphere")[1].split()
+    rows = np.array(atoms, float).reshape(n, 7)
+    np.testing.assert_array_equal(rows[:, 4:7], scene.x)                        # exact positions
+    np.testing.assert_allclose(rows[:, 3] * np.pi / 6 * rows[:, 2] ** 3, scene.mass, rtol=1e-12)
+    text = inp.read_text()
+    assert f"timestep {scene.numerics.dt!r}" in text
+    assert f"neighbor {scene.numerics.skin!r} bin" in text
+    kn, m, eta = scene.contact.kn, scene.mass[0], scene.contact.eta
+    pair = re.search(r"pair_style gran/hooke/history (\S+) (\S+) (\S+) (\S+) (\S+) (\S+)", text).groups()
+    assert float(pair[0]) == kn and float(pair[1]) == scene.contact.kt_ratio * kn
+    assert math.isclose(float(pair[2]), eta / (0.5 * m), rel_tol=1e-12)          # gamma_n = eta / m_eff
+    walls = re.findall(r"wall/gran hooke/history (\S+) \S+ (\S+) .* (\w)plane", text)
+    assert sorted(w[2] for w in walls) == ["x", "y", "z"]
+    assert all(math.isclose(float(g), eta / m, rel_tol=1e-12) for _, g, _ in walls)
+    assert text.count("run ") == 2
+
+
+# largest stable dt of stability.SCENES["disk_pack"] measured by `ticeboom stability`
+# (docs/results/stability.json): 1.63 ms, against 2 sqrt(m/k_n) = 20.1 ms
+DISK_PACK_DT_MAX = 1.63e-3
+
+
+def test_stability_bisection_and_guard():
+    """The 2-layer disk pack: a short bisection lands within a factor 2 of the
+    measured limit, and far above it the guard stops the run with its message."""
+    factory, T, _ = stability.SCENES["disk_pack"]
+    est = stability.estimates(factory(1e-4).freeze())
+    assert math.isclose(est["centre"], 2 * math.sqrt(factory(1e-4).freeze().mass.min() / 2000.0))
+    sim = factory(1e-3).build()
+    snap = stability.snapshot(sim)
+    lo, hi = 0.05 * est["centre"], 0.25 * est["centre"]
+    first = stability.trial(sim, snap, lo, T)
+    assert stability.stable(first)
+    for _ in range(4):
+        mid = math.sqrt(lo * hi)
+        if stability.stable(stability.trial(sim, snap, mid, T)):
+            lo = mid
+        else:
+            hi = mid
+    assert DISK_PACK_DT_MAX / 2 <= lo <= 2 * DISK_PACK_DT_MAX
+    far = stability.trial(sim, snap, 8 * DISK_PACK_DT_MAX, T)
+    assert far["reason"] == "guard"
+    assert far["message"].startswith("step ") and ("numerics.max_speed" in far["message"]
+                                                    or "numerics.max_overlap" in far["message"])
+    again = stability.trial(sim, snap, 0.05 * est["centre"], T)   # the snapshot restores the run exactly
+    assert again["balance_error"] == first["balance_error"] and again["growth"] == first["growth"]
