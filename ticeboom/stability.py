@@ -35,6 +35,8 @@ from .errors import ContactOverflowError, InstabilityError
 from .materials import PAPER_R1, PAPER_R2, add_paper_materials
 
 BALANCE_LIMIT = 0.05
+MIN_STEPS = 20      # fewer steps than this over the simulated time do not resolve the scene
+                    # (bodies can step over each other), so such a trial never counts as stable
 
 
 # ---------------------------------------------------------------- scenes
@@ -136,7 +138,9 @@ def trial(sim, snap, dt: float, T: float) -> dict:
     """Run ceil(T/dt) steps at dt from the snapshot. Returns the outcome:
     reason 'guard' (InstabilityError, with its message), 'overflow', or the
     energy measures: growth (energy created: stored + dissipated - work
-    - initial stored, over dissipated + kinetic) and balance_error."""
+    - initial stored, over dissipated + kinetic) and balance_error; reason
+    'energy growth' above BALANCE_LIMIT, 'unresolved' for fewer than
+    MIN_STEPS steps; None: stable."""
     restore(sim, snap)
     e0 = sim.energy()
     sim.set_dt(dt)
@@ -159,6 +163,8 @@ def trial(sim, snap, dt: float, T: float) -> dict:
         out.update(reason="nan", message="non-finite energy")
     elif out["growth"] > BALANCE_LIMIT:
         out.update(reason="energy growth", message=f"energy grew by {out['growth']:.3g} of the energy scale")
+    elif steps < MIN_STEPS:
+        out.update(reason="unresolved", message=f"{steps} steps < {MIN_STEPS}: bodies may step over each other")
     return out
 
 
