@@ -71,6 +71,7 @@ skin = 0.008
 [output]
 snapshot_interval = 1.0
 probes = 50
+checkpoint_interval = 0.5
 """
 
 SWEEP = """
@@ -111,9 +112,9 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     out = tmp_path / "out"
     ids = [t.run_id for t in sw.tasks(out)]
     assert ids == ["water.vw2=0.12_seed=1", "water.vw2=0.15_seed=1"]
-    killed = out / "water.vw2=0.15_seed=1"          # its first attempt kills its worker (test-only hook)
+    killed = out / "water.vw2=0.15_seed=1"          # its first attempt kills its worker mid-run (test-only hook)
     killed.mkdir(parents=True)
-    (killed / TEST_KILL_MARKER).write_text("1")
+    (killed / TEST_KILL_MARKER).write_text("checkpoint")
     with cluster_client(workers=2, threads=1, quiet=True) as client:
         assert len(client.scheduler_info()["workers"]) == 2
         prepare_workers(client, "cpu", 1)
@@ -124,6 +125,8 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
         st = {r["run_id"]: r["status"] for r in rows}
         assert st == {ids[0]: "done", ids[1]: "retried 1"}, st
         assert not (killed / TEST_KILL_MARKER).exists()
+        tries = (killed / "sweep_attempts.txt").read_text().splitlines()
+        assert len(tries) == 2 and "resumed from its checkpoint" in tries[1], tries   # retried from the checkpoint
         for r in rows:
             assert r["stop_reason"] and r["floe_count"] > 20 and r["H1_m"] > 0
             assert r["vw2_m_s"] == r["water.vw2"] and (Path(out) / r["run_id"] / "run.h5").is_file()

@@ -458,9 +458,10 @@ class SceneBuilder:
             tether_rest=np.array([t[3] for t in T], float), tether_names=[t[-1] for t in T])
 
     def build(self):
-        """Validate, allocate the device fields and return a Simulation."""
+        """Validate, allocate the device fields (or reuse released ones of
+        the same layout: Simulation.create) and return a Simulation."""
         from .engine.solver import Simulation
-        return Simulation(self.freeze())
+        return Simulation.create(self.freeze())
 
 
 def stability_limit(mass, R1, inertia, kn) -> float:

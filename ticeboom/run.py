@@ -327,6 +327,7 @@ class FlumeRun:
             st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest; resume from the last checkpoint)"
             complete = False
         except InstabilityError as e:               # keep what was good: rows so far, the last checkpoint
+            sim.release()
             self._end_progress()
             self.writer.close_after_error(dict(stop_reason=f"unstable: {e}", sim_time_s=sim.time))
             raise
@@ -335,7 +336,10 @@ class FlumeRun:
             self.writer.close_after_error(dict(stop_reason="error", sim_time_s=sim.time))
             raise
         self._end_progress()
-        return self._finish(complete and not st.stop_reason.startswith("interrupted"))
+        try:
+            return self._finish(complete and not st.stop_reason.startswith("interrupted"))
+        finally:
+            sim.release()                           # its fields and kernels serve the next run of this layout
 
     def interval(self, L: np.ndarray) -> str:
         """After one series interval: the stages of the module docstring.

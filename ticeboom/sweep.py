@@ -52,7 +52,8 @@ the last error, never left out.
 Test-only hook: a file named `.ticeboom-test-kill-worker` in a run folder
 makes the next attempt of that run, inside a Dask worker only, call
 os._exit(1) before anything else (the file holds how many attempts to kill,
-default 1, and is counted down). tests/test_sweep.py uses it to kill a
+default 1, and is counted down; "checkpoint": the worker dies once the
+run has written its first checkpoint, so the retry resumes from it). tests/test_sweep.py uses it to kill a
 worker; nothing else creates that file.
 """
 from __future__ import annotations
@@ -67,6 +68,7 @@ import re
 import shutil
 import socket
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -336,7 +338,17 @@ def _test_hook(out: Path):
         try:
             n = int(m.read_text().strip() or "1")
         except ValueError:
-            n = 1
+            n = 1 if m.read_text().strip() != "checkpoint" else 0
+        text = m.read_text().strip()
+        if text == "checkpoint":            # die in the middle of the run, once its first checkpoint is written
+            m.unlink()
+
+            def watch():
+                while not (out / "checkpoint.h5").exists():
+                    time.sleep(0.01)
+                os._exit(1)
+            threading.Thread(target=watch, daemon=True).start()
+            return
         if n <= 1:
             m.unlink()
         else:
@@ -361,8 +373,9 @@ def run_task(scene: str, out: str, overrides: dict, arch: str = "cpu", threads: 
     if done is not None:                # finished already (e.g. recomputed after its worker died): no new attempt
         return done
     out.mkdir(parents=True, exist_ok=True)
+    resumed = " (resumed from its checkpoint)" if (out / "checkpoint.h5").is_file() else ""
     with open(out / ATTEMPTS, "a") as f:
-        f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {socket.gethostname()} pid {os.getpid()}\n")
+        f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {socket.gethostname()} pid {os.getpid()}{resumed}\n")
     _test_hook(out)
     init_worker(arch, threads)
     from .run import run_scene_file

@@ -70,7 +70,66 @@ class EnergyReport:
 class Simulation:
     """A built scene on the device. Create it with SceneBuilder.build()."""
 
+    _pool: dict = {}                  # released simulations by layout key (see create)
+    _NOT_LAYOUT = {"scene", "step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count",
+                   "_load_rows", "_key", "_tables"}
+    _DATA_ARRAYS = {"_body_shape", "_col_start", "_col_items"}     # copied into fields: only their shapes matter
+
     def __init__(self, scene: SceneData):
+        self._plan(scene)
+        self._key = self.layout_key()
+        self._allocate()
+        self._start()
+
+    @classmethod
+    def create(cls, scene: SceneData) -> "Simulation":
+        """A simulation of `scene`. Reuses the device fields and compiled
+        kernels of a released simulation with the same layout (release()),
+        which skips the compile (seconds per kernel) and gives results
+        identical to a fresh one: every field is zeroed and refilled."""
+        plan = cls.__new__(cls)
+        plan._plan(scene)
+        key = plan.layout_key()
+        free = cls._pool.get(key)
+        if not free:
+            return cls(scene)
+        sim = free.pop()
+        for k, v in vars(plan).items():       # the same Python constants, the new scene's data
+            setattr(sim, k, v)
+        for f in sim._fields().values():
+            f.fill(0)
+        sim._start()
+        return sim
+
+    def release(self):
+        """Hand this simulation's device fields to the next create() of the
+        same layout. Do not use this object afterwards."""
+        pool = type(self)._pool.setdefault(self._key, [])
+        if all(s is not self for s in pool):
+            pool.append(self)
+
+    def layout_key(self) -> tuple:
+        """Everything a compiled kernel depends on besides field contents:
+        the Python constants of the plan (sizes, flags, grid) and the shapes
+        of the arrays copied into fields. Two scenes with the same key can
+        share compiled kernels."""
+        from taichi.lang.field import Field
+        items = []
+        for k, v in sorted(vars(self).items()):
+            if k in self._NOT_LAYOUT or isinstance(v, Field):
+                continue
+            if isinstance(v, np.ndarray):
+                items.append((k, v.shape, str(v.dtype)) if k in self._DATA_ARRAYS
+                             else (k, v.shape, tuple(v.ravel().tolist())))
+            elif isinstance(v, (bool, int, float, str, np.integer, np.floating, tuple)):
+                items.append((k, v))
+            else:
+                raise TypeError(f"Simulation.layout_key: attribute {k} of type {type(v).__name__} is not classified")
+        items.append(("_tables", tuple(t.volume.shape for t in self._tables)))
+        return tuple(items)
+
+    def _plan(self, scene: SceneData):
+        """The Python side of the layout: sizes, flags, tables, grid (no fields)."""
         self.scene = scene
         num = scene.numerics
         self.n = scene.n_bodies
@@ -92,13 +151,16 @@ class Simulation:
         self.covered_area = bool(w is not None and w.area == "covered")
         self.n_sections = max(1, int(np.ceil((w.x_range[1] - w.x_range[0]) / w.dx))) if w else 1
         self._tables = self._buoyancy_tables() if self.has_buoyancy else []
+        self.domain_lo = tuple(float(v) for v in scene.domain_lo)
+        self._grid(scene)
+
+    def _start(self):
+        """Static data and the initial state into the fields; counters; first lists."""
         self.step_count = 0
         self.time = 0.0
         self._E0 = None
         self._ke_max = 0.0
         self._exchanged = 0.0         # stored energy brought in by activated bodies minus taken out [J]
-        self._grid(scene)
-        self._allocate()
         self._fill()
         self.rebuild_count = 0
         self._load_rows: list[np.ndarray] = []
@@ -139,7 +201,7 @@ class Simulation:
                      "max_overlap"):
             setattr(self, name, ti.field(f64, shape=()))
         self.gravity = ti.Vector.field(3, f64, shape=())
-        self.grid_lo = ti.Vector(list(self.scene.domain_lo))
+        self.grid_lo = ti.Vector(list(self.domain_lo))
         self.grid_dims = ti.Vector([int(d) for d in self.dims])
         self.cell_size = self.cell
         self.status = ti.field(i32, shape=())
