@@ -942,3 +942,112 @@ def test_translation_invariance(probe, kind):
     np.testing.assert_allclose(r2["dist"], r1["dist"], rtol=0, atol=1e-12)
     for key in ("edge_a", "edge_b", "face"):
         np.testing.assert_array_equal(r2[key][ok], r1[key][ok], err_msg=key)
+
+
+# ----------------------------------------------------------------------------
+# 6. disk_disk against the former algorithm (disk_disk_reference)
+# ----------------------------------------------------------------------------
+R2_FLOE = 0.0075         # flume floe dilation radius (m)
+
+
+def _tilted(rng, m, amax):
+    """Unit normals tilted from +z by 0..amax about random horizontal axes
+    (a quarter of them exactly vertical)."""
+    a = rng.uniform(0.0, amax, m)
+    a[rng.uniform(size=m) < 0.25] = 0.0
+    ph = rng.uniform(0.0, 2 * np.pi, m)
+    n = np.stack([np.sin(a) * np.cos(ph), np.sin(a) * np.sin(ph), np.cos(a)], 1)
+    return n * rng.choice([-1.0, 1.0], (m, 1))
+
+
+def reference_pairs(rng, m):
+    """Poses for disk_disk vs disk_disk_reference, m of each family:
+    nearly coplanar rim-rim flume floes (tilts 0..0.2 rad, core gap
+    2 R2 - 2 mm .. 2 R2 + 5 mm, i.e. dilated surfaces -2 mm .. +5 mm around
+    touching, heights +-5 mm), stacked face over face (tilts 0..0.2 rad,
+    lateral offset 0..2 R1, vertical 2 R2 - 2 mm .. 2 R2 + 5 mm above the
+    rim point) and random orientations (random_pairs)."""
+    R1, R2 = R_FLOE, R2_FLOE
+    # rim-rim
+    na1, nb1 = _tilted(rng, m, 0.2), _tilted(rng, m, 0.2)
+    ang = rng.uniform(0.0, 2 * np.pi, m)
+    Rb1 = np.where(np.arange(m) % 4 == 3, rng.uniform(0.03, R1, m), R1)
+    D = R1 + Rb1 + 2 * R2 + rng.uniform(-0.002, 0.005, m)
+    ca1 = rng.uniform(-1.0, 1.0, (m, 3))
+    cb1 = ca1 + np.stack([D * np.cos(ang), D * np.sin(ang), rng.uniform(-0.005, 0.005, m)], 1)
+    # stacked
+    na2, nb2 = _tilted(rng, m, 0.2), _tilted(rng, m, 0.2)
+    off = rng.uniform(0.0, 2 * R1, m)
+    ang = rng.uniform(0.0, 2 * np.pi, m)
+    Rb2 = np.where(np.arange(m) % 4 == 3, rng.uniform(0.03, R1, m), R1)
+    h = 2 * R2 + rng.uniform(-0.002, 0.005, m) + R1 * np.abs(np.sin(np.arccos(np.abs(na2[:, 2]))))
+    ca2 = rng.uniform(-1.0, 1.0, (m, 3))
+    cb2 = ca2 + np.stack([off * np.cos(ang), off * np.sin(ang), h], 1)
+    # random
+    ca3, na3, Ra3, cb3, nb3, Rb3 = random_pairs(rng, m, "disk", "disk")
+    cat = np.concatenate
+    return (cat([ca1, ca2, ca3]), cat([na1, na2, na3]), cat([np.full(m, R1), np.full(m, R1), Ra3]),
+            cat([cb1, cb2, cb3]), cat([nb1, nb2, nb3]), cat([Rb1, Rb2, Rb3]))
+
+
+def test_disk_disk_matches_reference(probe):
+    # The fast disk_disk (closed forms first, Newton refinement) must find
+    # the fixed point of the former algorithm: squared distance to 1e-12
+    # relative (+1e-18 m^2), closest points to 1e-9 m where the minimiser is
+    # unique (not for intersecting cores, whose minimisers form a chord, nor
+    # for parallel overlapping faces, a whole region); face flag, pc, sn,
+    # gap_c identical up to the same tolerance. Both orders of each pair.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+
+    @ti.kernel
+    def both(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
+             cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+             out: ti.types.ndarray(), tol: ti.f64):
+        for i in range(Ra.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            for r in ti.static(range(2)):
+                pa, pb, face, pc, sn, gc = geo.disk_disk(a, an, Ra[i], b, bn, Rb[i], tol)
+                if ti.static(r == 1):
+                    pa, pb, face, pc, sn, gc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+                for k in ti.static(range(3)):
+                    out[r, i, k] = pa[k]
+                    out[r, i, 3 + k] = pb[k]
+                    out[r, i, 6 + k] = pc[k]
+                out[r, i, 9] = face
+                out[r, i, 10] = sn
+                out[r, i, 11] = gc
+
+    rng = np.random.default_rng(20241214)
+    m = 1500
+    ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    ca, na, Ra, cb, nb, Rb = (np.concatenate([x, y]) for x, y in ((ca, cb), (na, nb), (Ra, Rb),
+                                                                     (cb, ca), (nb, na), (Rb, Ra)))
+    out = np.zeros((2, len(Ra), 12))
+    both(ca, na, Ra, cb, nb, Rb, out, 1e-4)
+    new, ref = out
+    g_new = np.sum((new[:, 0:3] - new[:, 3:6]) ** 2, 1)
+    g_ref = np.sum((ref[:, 0:3] - ref[:, 3:6]) ** 2, 1)
+    err = np.abs(g_new - g_ref)
+    bad = np.flatnonzero(err > 1e-12 * g_ref + 1e-18)
+    assert bad.size == 0, f"{bad.size} squared distances off, worst {err[bad].max():.3e} at {bad[0]}"
+    # the families sample touching floes (core distance below 2 R2) and intersecting cores
+    fam = np.tile(np.repeat([0, 1, 2], m), 2)
+    for f in (0, 1):
+        assert np.mean(np.sqrt(g_ref[fam == f]) < 2 * R2_FLOE) > 0.1
+    hit = g_ref == 0.0
+    tilt = np.linalg.norm(np.cross(na, nb), axis=1) > 1e-9   # the chord test needs the planes to meet
+    hit[tilt] |= disks_intersect(ca[tilt], na[tilt], Ra[tilt], cb[tilt], nb[tilt], Rb[tilt])
+    flat = (new[:, 9] == 1) & (new[:, 10] < 1e-6)       # parallel overlapping faces: a region is closest
+    unique = ~hit & ~flat
+    assert unique.sum() > 0.8 * len(Ra) and hit.sum() > 50
+    for key, sl in (("pa", slice(0, 3)), ("pb", slice(3, 6)), ("pc", slice(6, 9))):
+        dev = np.abs(new[:, sl] - ref[:, sl]).max(1)
+        worst = np.flatnonzero(unique & (dev > 1e-9))
+        assert worst.size == 0, f"{key}: {worst.size} poses off by up to {dev[worst].max():.3e} m, first {worst[0]}"
+    np.testing.assert_array_equal(new[:, 9], ref[:, 9])
+    np.testing.assert_array_equal(new[:, 10], ref[:, 10])
+    np.testing.assert_allclose(new[unique, 11], ref[unique, 11], rtol=0, atol=1e-9)

@@ -107,9 +107,11 @@ def illinois_update(lo, hi, flo, fhi, x, fx, side):
 
 
 @ti.func
-def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
+def _refine_rim_illinois(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
     """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi): false position (Illinois),
-    with a bisection whenever two steps have not halved the bracket."""
+    with a bisection whenever two steps have not halved the bracket.
+    The former refinement (about 10 steps on a rim-rim contact), kept for
+    disk_disk_reference."""
     th = 0.5 * (lo + hi)
     side = 0
     width = hi - lo
@@ -125,6 +127,70 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
             break
         lo, hi, dlo, dhi, side = illinois_update(lo, hi, dlo, dhi, th, d, side)
         if hi - lo < 1e-13 or ti.abs(d) < 1e-24:
+            break
+    return th
+
+
+@ti.func
+def _rim_eval2(c, u, v, R, th, cb, nb, Rb):
+    """As _rim_eval, plus the second derivative of g = |p - P_B(p)|^2:
+    g'' = 2 (r' . p' + r . p''), r = p - P_B(p), p'' = c - p, where
+    r' = p' - J p' with J the Jacobian of the projection onto B: over the face
+    J = I - nb nb^T, so r' . p' = (nb . p')^2; over the rim (|t| > Rb, t the
+    in-plane offset) J = (Rb/|t|) (I - nb nb^T - t^ t^T)."""
+    ct = ti.cos(th)
+    st = ti.sin(th)
+    p = c + R * (ct * u + st * v)
+    dp = R * (-st * u + ct * v)
+    w = p - cb
+    z = w.dot(nb)
+    t = w - z * nb
+    tl = t.norm()
+    pn = nb.dot(dp)
+    r = z * nb
+    rp = pn * pn
+    if tl > Rb:
+        k = Rb / tl
+        r = r + (1.0 - k) * t
+        pt = t.dot(dp) / tl
+        dp2 = dp.norm_sqr()
+        rp = dp2 - k * (dp2 - pn * pn - pt * pt)
+    return r.norm_sqr(), 2.0 * r.dot(dp), 2.0 * (rp + r.dot(c - p))
+
+
+@ti.func
+def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
+    """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi) by safeguarded Newton on
+    the exact g' and g'' (_rim_eval2), from the false-position point of the
+    bracket. Every evaluation shrinks the bracket by the sign of g'; a
+    Newton step that leaves the bracket (or g'' <= 0, or a kink of g'' where
+    the projection onto B passes from the face to the rim) is replaced by a
+    bisection, so the root is found even where Newton would not converge.
+    Stops when the Newton step is below 1e-13 rad (quadratic convergence:
+    the root is then known far below that) or the bracket is below 1e-13,
+    the tolerance of the former Illinois refinement: both locate the same
+    root to 1e-13 rad (about 4 evaluations instead of 10 on a rim-rim
+    contact)."""
+    th = (lo * dhi - hi * dlo) / (dhi - dlo)
+    for it in range(RIM_ITERS):
+        g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
+        if d == 0.0:
+            break
+        if d > 0.0:
+            hi = th
+        else:
+            lo = th
+        tn = 0.5 * (lo + hi)
+        conv = 0
+        if dd > 0.0:
+            step = -d / dd
+            if ti.abs(step) < 1e-13:
+                conv = 1
+                tn = th + step
+            elif th + step > lo and th + step < hi:
+                tn = th + step
+        th = tn
+        if conv == 1 or hi - lo < 1e-13:
             break
     return th
 
@@ -167,71 +233,76 @@ def rim_over_face(c, n, R, cb, nb, Rb):
 
 
 @ti.func
+def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
+    """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb)
+    when the closed form (rim_over_face) does not apply: the rim is sampled at
+    RIM_SAMPLES angles (rotation recurrence, no trig) and every interval
+    where the slope turns from negative to non-negative holds a local minimum
+    and is refined (Newton, or the former Illinois steps when reference).
+    Returns (point on the rim, closest point on the other disk, squared distance)."""
+    u, v = perpendicular_basis(n)
+    h = 2.0 * math.pi / RIM_SAMPLES
+    ch = ti.cos(h)
+    sh = ti.sin(h)
+    best_th = 0.0
+    best_g = 1e300
+    best_ref = 0          # 1: the best is a refined root, its p and q are kept
+    p = c
+    q = c
+    ct = 1.0
+    st = 0.0
+    d_prev = 1.0
+    for k in range(RIM_SAMPLES + 1):
+        pk = c + R * (ct * u + st * v)
+        qk, e = point_disk(pk, cb, nb, Rb)
+        gk = (pk - qk).norm_sqr()
+        dk = 2.0 * (pk - qk).dot(R * (-st * u + ct * v))
+        th = h * k
+        if gk < best_g:
+            best_g = gk
+            best_th = th
+            best_ref = 0
+        if k > 0 and d_prev < 0.0 and dk >= 0.0:
+            t_ref = th
+            if dk > 0.0:
+                if ti.static(reference):
+                    t_ref = _refine_rim_illinois(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+                else:
+                    t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+            pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
+            qr, er = point_disk(pr, cb, nb, Rb)
+            gr = (pr - qr).norm_sqr()
+            if gr < best_g:
+                best_g = gr
+                best_th = t_ref
+                best_ref = 1
+                p = pr
+                q = qr
+        d_prev = dk
+        ct, st = ct * ch - st * sh, st * ch + ct * sh
+    if best_ref == 0:
+        # a sample won: recompute it with trig (the recurrence drifts by ulps)
+        p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)
+        q, e = point_disk(p, cb, nb, Rb)
+    return p, q, (p - q).norm_sqr()
+
+
+@ti.func
 def rim_vs_disk(c, n, R, cb, nb, Rb):
-    """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb).
-    Closed form when the rim's nearest point lies over B's face; otherwise the
-    rim is sampled at RIM_SAMPLES angles (rotation recurrence, no trig) and
-    every interval where the slope turns from negative to non-negative holds
-    a local minimum and is refined.
+    """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb),
+    as disk_disk_reference evaluates it: closed form when the rim's nearest
+    point lies over B's face, else rim_scan with the Illinois refinement.
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     valid, p, q, g = rim_over_face(c, n, R, cb, nb, Rb)
     if valid == 0:
-        u, v = perpendicular_basis(n)
-        h = 2.0 * math.pi / RIM_SAMPLES
-        ch = ti.cos(h)
-        sh = ti.sin(h)
-        best_th = 0.0
-        best_g = 1e300
-        ct = 1.0
-        st = 0.0
-        d_prev = 1.0
-        for k in range(RIM_SAMPLES + 1):
-            pk = c + R * (ct * u + st * v)
-            qk, e = point_disk(pk, cb, nb, Rb)
-            gk = (pk - qk).norm_sqr()
-            dk = 2.0 * (pk - qk).dot(R * (-st * u + ct * v))
-            th = h * k
-            if gk < best_g:
-                best_g = gk
-                best_th = th
-            if k > 0 and d_prev < 0.0 and dk >= 0.0:
-                t_ref = th
-                if dk > 0.0:
-                    t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-                gr, dr = _rim_eval(c, u, v, R, t_ref, cb, nb, Rb)
-                if gr < best_g:
-                    best_g = gr
-                    best_th = t_ref
-            d_prev = dk
-            ct, st = ct * ch - st * sh, st * ch + ct * sh
-        p = c + R * (ti.cos(best_th) * u + ti.sin(best_th) * v)
-        q, e = point_disk(p, cb, nb, Rb)
-        g = (p - q).norm_sqr()
+        p, q, g = rim_scan(c, n, R, cb, nb, Rb, True)
     return p, q, g
 
 
 @ti.func
-def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
-    """Closest points (pa on core A, pb on core B) of two flat disks, a face
-    flag and the point pc on A's plane where a face contact acts.
-
-    The distance always comes from the true closest points; only where the
-    faces are parallel within par_tol and their projections overlap is the
-    force moved to the middle of the lens of overlap (pc)."""
-    pa = ca
-    pb = cb
-    if Ra == 0.0 and Rb == 0.0:
-        pa = ca
-        pb = cb
-    else:
-        a1, b1, ga = rim_vs_disk(ca, na, Ra, cb, nb, Rb)
-        b2, a2, gb = rim_vs_disk(cb, nb, Rb, ca, na, Ra)
-        if ga <= gb:
-            pa = a1
-            pb = b1
-        else:
-            pa = a2
-            pb = b2
+def _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
+    """Face flag, lens centre pc on A's plane, sine of the angle between the
+    faces and the gap at pc (see disk_disk)."""
     face = 0
     pc = pa
     sn = na.cross(nb).norm()
@@ -250,6 +321,74 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
                 m = ca + (0.5 * (D - Rb + Ra) / D) * proj
             pc = m
             gap_c = ti.abs((m - cb).dot(nb))
+    return face, pc, sn, gap_c
+
+
+@ti.func
+def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
+    """Closest points (pa on core A, pb on core B) of two flat disks, a face
+    flag, the point pc on A's plane where a face contact acts, the sine of
+    the angle between the faces and the gap at pc.
+
+    The distance always comes from the true closest points; only where the
+    faces are parallel within par_tol and their projections overlap is the
+    force moved to the middle of the lens of overlap (pc).
+
+    Same result as disk_disk_reference (the smaller of the two rim_vs_disk),
+    cheaper in two ways:
+    - the rims are scanned only when neither closed form applies. If
+      rim_over_face(A, B) is valid, disk A lies strictly on one side of B's
+      plane (R_A |t| < |s0|), so for any x in A, y in B
+          |x - y| >= |(x - y) . nb| >= min_{x in A} dist(x, plane B) = |p - q|,
+      with p the rim point it returns and q (its foot on the plane) in B:
+      ga is the distance between the disks, and no pair of points (whatever
+      B's rim scan returns) is nearer, so ga <= gb and A's answer is kept by
+      the reference as well. Symmetrically for B. When both are valid both
+      closed forms are compared as before. (The results differ only where
+      the two sides tie to rounding: the distance is then the same.)
+    - the refinement of a bracketed minimum is safeguarded Newton
+      (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad."""
+    pa = ca
+    pb = cb
+    if Ra == 0.0 and Rb == 0.0:
+        pa = ca
+        pb = cb
+    else:
+        va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
+        vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+        # an invalid closed form has g = 1e300, so a valid one wins the comparison
+        if va == 0 and vb == 0:
+            a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
+            b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
+        if ga <= gb:
+            pa = a1
+            pb = b1
+        else:
+            pa = a2
+            pb = b2
+    face, pc, sn, gap_c = _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
+    return pa, pb, face, pc, sn, gap_c
+
+
+@ti.func
+def disk_disk_reference(ca, na, Ra, cb, nb, Rb, par_tol):
+    """The former disk_disk (both rims always, Illinois refinement), kept as
+    the reference disk_disk is tested against (tests/test_geometry.py)."""
+    pa = ca
+    pb = cb
+    if Ra == 0.0 and Rb == 0.0:
+        pa = ca
+        pb = cb
+    else:
+        a1, b1, ga = rim_vs_disk(ca, na, Ra, cb, nb, Rb)
+        b2, a2, gb = rim_vs_disk(cb, nb, Rb, ca, na, Ra)
+        if ga <= gb:
+            pa = a1
+            pb = b1
+        else:
+            pa = a2
+            pb = b2
+    face, pc, sn, gap_c = _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
     return pa, pb, face, pc, sn, gap_c
 
 
