@@ -1051,3 +1051,42 @@ def test_disk_disk_matches_reference(probe):
     np.testing.assert_array_equal(new[:, 9], ref[:, 9])
     np.testing.assert_array_equal(new[:, 10], ref[:, 10])
     np.testing.assert_allclose(new[unique, 11], ref[unique, 11], rtol=0, atol=1e-9)
+
+
+def test_rim_window_is_rim_scan(probe):
+    # Where rim_window applies (ok = 1) it returns rim_scan's point, foot and
+    # squared distance bit for bit, and rim_scan reusing the interval the
+    # window refined gives its own result bit for bit; the window applies to
+    # most flume rim-rim pairs.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+
+    @ti.kernel
+    def both(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
+             cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+             out: ti.types.ndarray()):
+        for i in range(Ra.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            ok, kw, tw, p, q, g = geo.rim_window(a, an, Ra[i], b, bn, Rb[i])
+            p2, q2, g2 = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, 0, 0.0, a, a, 0.0)
+            p3, q3, g3 = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, kw, tw, p, q, g)   # reusing its interval
+            out[i, 0] = ok
+            out[i, 1] = 1
+            if ok == 1 and (g != g2 or (p != p2).any() or (q != q2).any()):
+                out[i, 1] = 0
+            if g3 != g2 or (p3 != p2).any() or (q3 != q2).any():
+                out[i, 1] = 0
+
+    rng = np.random.default_rng(20241215)
+    m = 1500
+    ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    ca, na, Ra, cb, nb, Rb = (np.concatenate([x, y]) for x, y in ((ca, cb), (na, nb), (Ra, Rb),
+                                                                     (cb, ca), (nb, na), (Rb, Ra)))
+    out = np.zeros((len(Ra), 2))
+    both(ca, na, Ra, cb, nb, Rb, out)
+    assert np.all(out[:, 1] == 1), f"{np.sum(out[:, 1] == 0)} poses differ from rim_scan"
+    fam = np.tile(np.repeat([0, 1, 2], m), 2)
+    assert np.mean(out[fam == 0, 0]) > 0.5          # rim-rim flume pairs: the window mostly applies

@@ -233,12 +233,14 @@ def rim_over_face(c, n, R, cb, nb, Rb):
 
 
 @ti.func
-def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
+def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template(), kw, tw, pw, qw, gw):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb)
     when the closed form (rim_over_face) does not apply: the rim is sampled at
     RIM_SAMPLES angles (rotation recurrence, no trig) and every interval
     where the slope turns from negative to non-negative holds a local minimum
     and is refined (Newton, or the former Illinois steps when reference).
+    kw > 0: interval kw was refined already by rim_window (root tw, points
+    pw, qw, squared distance gw) and is not recomputed.
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     u, v = perpendicular_basis(n)
     h = 2.0 * math.pi / RIM_SAMPLES
@@ -263,15 +265,20 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
             best_th = th
             best_ref = 0
         if k > 0 and d_prev < 0.0 and dk >= 0.0:
-            t_ref = th
-            if dk > 0.0:
-                if ti.static(reference):
-                    t_ref = _refine_rim_illinois(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-                else:
-                    t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-            pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
-            qr, er = point_disk(pr, cb, nb, Rb)
-            gr = (pr - qr).norm_sqr()
+            t_ref = tw
+            pr = pw
+            qr = qw
+            gr = gw
+            if k != kw:
+                t_ref = th
+                if dk > 0.0:
+                    if ti.static(reference):
+                        t_ref = _refine_rim_illinois(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+                    else:
+                        t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+                pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
+                qr, er = point_disk(pr, cb, nb, Rb)
+                gr = (pr - qr).norm_sqr()
             if gr < best_g:
                 best_g = gr
                 best_th = t_ref
@@ -288,6 +295,71 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
 
 
 @ti.func
+def rim_window(c, n, R, cb, nb, Rb):
+    """Shortcut of rim_scan (the same result, bit for bit, where it applies):
+    only the sample interval [th_{k-1}, th_k] that holds the direction th0
+    from c towards cb (projected onto the plane) is evaluated and refined.
+    Returns (ok, p, q, g); ok = 0 means: run rim_scan.
+
+    Why it is exact: dist(x, disk B) >= |x - cb| - Rb (B lies in the ball of
+    radius Rb about cb), and along the rim
+        |p(th) - cb|^2 = |c - cb|^2 + R^2 - 2 R w cos(th - th0)
+    (w = length of the projected offset) grows with |th - th0| up to pi. If
+    the refined minimum g_r of the interval is bracketed as in rim_scan
+    (slope < 0 at th_{k-1}, > 0 at th_k) and both ends lie outside the ball
+    of radius Rb + sqrt(g_r) (with a relative margin of 1e-12), every rim
+    point outside the interval, in particular every other sample and every
+    other refined root of rim_scan, is farther from B than g_r. rim_scan
+    would then keep this interval's root, computed here from the same
+    bracket (the same recurrence for the sample points, the same slopes), so
+    with the same result. It applies to nearly all rim-to-rim contacts of
+    floes side by side (the ball bound is tight there); else ok = 0, and
+    kw > 0 names the bracketed interval it refined (t_ref, p, q, g: the same
+    values rim_scan would compute there, which it then reuses).
+    Returns (ok, kw, t_ref, p, q, g)."""
+    ok = 0
+    kw = 0
+    t_ref = 0.0
+    p = c
+    q = c
+    g = 1e300
+    u, v = perpendicular_basis(n)
+    off = cb - c
+    wu = off.dot(u)
+    wv = off.dot(v)
+    if wu * wu + wv * wv > 1e-18 * R * R:
+        h = 2.0 * math.pi / RIM_SAMPLES
+        th0 = ti.atan2(wv, wu)
+        if th0 < 0.0:
+            th0 += 2.0 * math.pi
+        k = ti.min(ti.max(ti.cast(th0 / h, ti.i32) + 1, 1), RIM_SAMPLES)
+        ch = ti.cos(h)
+        sh = ti.sin(h)
+        ct = 1.0
+        st = 0.0
+        for j in range(k - 1):          # the rotation recurrence of rim_scan, to sample k - 1
+            ct, st = ct * ch - st * sh, st * ch + ct * sh
+        p0 = c + R * (ct * u + st * v)
+        q0, e0 = point_disk(p0, cb, nb, Rb)
+        d_prev = 2.0 * (p0 - q0).dot(R * (-st * u + ct * v))
+        ct, st = ct * ch - st * sh, st * ch + ct * sh
+        p1 = c + R * (ct * u + st * v)
+        q1, e1 = point_disk(p1, cb, nb, Rb)
+        dk = 2.0 * (p1 - q1).dot(R * (-st * u + ct * v))
+        th = h * k
+        if d_prev < 0.0 and dk > 0.0:
+            kw = k
+            t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
+            p = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
+            q, er = point_disk(p, cb, nb, Rb)
+            g = (p - q).norm_sqr()
+            ball = (ti.sqrt(g) + Rb) * (1.0 + 1e-12)
+            if (p0 - cb).norm() > ball and (p1 - cb).norm() > ball:
+                ok = 1
+    return ok, kw, t_ref, p, q, g
+
+
+@ti.func
 def rim_vs_disk(c, n, R, cb, nb, Rb):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb),
     as disk_disk_reference evaluates it: closed form when the rim's nearest
@@ -295,7 +367,7 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     valid, p, q, g = rim_over_face(c, n, R, cb, nb, Rb)
     if valid == 0:
-        p, q, g = rim_scan(c, n, R, cb, nb, Rb, True)
+        p, q, g = rim_scan(c, n, R, cb, nb, Rb, True, 0, 0.0, c, c, 0.0)
     return p, q, g
 
 
@@ -346,6 +418,9 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
       the reference as well. Symmetrically for B. When both are valid both
       closed forms are compared as before. (The results differ only where
       the two sides tie to rounding: the distance is then the same.)
+    - a rim is first tried in the one sample interval facing the other
+      disk (rim_window, exact where it applies: a ball bound proves that
+      the full scan would keep that interval's minimum);
     - the refinement of a bracketed minimum is safeguarded Newton
       (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad."""
     pa = ca
@@ -358,8 +433,12 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
         vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
         if va == 0 and vb == 0:
-            a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
-            b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
+            oka, kwa, twa, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
+            if oka == 0:
+                a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False, kwa, twa, a1, b1, ga)
+            okb, kwb, twb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
+            if okb == 0:
+                b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False, kwb, twb, b2, a2, gb)
         if ga <= gb:
             pa = a1
             pb = b1
