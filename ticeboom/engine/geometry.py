@@ -13,9 +13,15 @@ point but to 1e-12 rad):
   are not parallel, one of them lies on a rim (two interior points would need
   a segment normal to both faces). So the distance is the smaller of
   min_theta dist(rim_A(theta), disk B) and the same with A and B swapped.
-  Each 1-D minimum is located by sampling the rim and refined by safeguarded
-  false position (Illinois) on the exact derivative
-  d/dtheta |p - P_B(p)|^2 = 2 (p - P_B(p)) . dp/dtheta.
+  A closed form (rim_over_face) gives it when one disk lies on one side of
+  the other's plane with its nearest rim point over the other's face; that
+  side then needs no rim search (and the other side neither: its value
+  cannot be smaller). Otherwise each 1-D minimum is located by sampling the
+  rim (or, proven equivalent by a ball bound, only the interval facing the
+  other disk: rim_window) and refined by safeguarded Newton on the exact
+  derivatives g' = 2 (p - P_B(p)) . dp/dtheta and g''. disk_disk_reference
+  keeps the former evaluation (both rims always, Illinois false position);
+  both find the same minimum to 1e-13 rad (tests/test_geometry.py).
 - parallel (or nearly, angle < par_tol) disks whose faces overlap: a whole
   region is closest; the contact point is put at the middle of the lens where
   the projected faces overlap (no spurious torque, no dependence on a guess).
