@@ -293,3 +293,14 @@ def test_guard_stops_a_body_placed_through_a_plane():
     with pytest.raises(tb.InstabilityError, match=r"body 1 overlaps.*max_overlap"):
         sim.advance(10)
     assert sim.step_count == 1
+
+
+def test_guard_stops_two_floes_placed_through_each_other():
+    # cores 45 mm into each other (the distance between the cores is 0):
+    # the default max_overlap (0.9 of the dilation radii) trips at the first step
+    sb = builder(dt=1e-3)
+    sb.add_floes([[0.0, 0, 0], [2 * R1 - 0.045, 0, 0]], R1, R2)
+    sim = sb.build()
+    with pytest.raises(tb.InstabilityError, match=r"overlaps.*max_overlap"):
+        sim.advance(10)
+    assert sim.step_count == 1

@@ -41,7 +41,7 @@ class Numerics:
     max_neighbours: pair slots per body; max_static_neighbours: static
     segments per body; rotation: RotationScheme; max_speed: instability
     guard [m/s]; max_overlap: instability guard on an overlap, as a fraction
-    of the two dilation radii (1: the cores touch) [-]; load_chunk: steps of static-body loads buffered on device;
+    of the two dilation radii (1: the cores touch; default 0.9, so intersecting cores always trip it) [-]; load_chunk: steps of static-body loads buffered on device;
     check_stability: refuse dt above the stability limit at build (False only to stress-test the guards).
     """
     dt: float = 1e-3
@@ -51,7 +51,7 @@ class Numerics:
     max_static_neighbours: int = 8
     rotation: RotationScheme = RotationScheme.WALTON_BRAUN
     max_speed: float = 50.0
-    max_overlap: float = 1.0
+    max_overlap: float = 0.9
     load_chunk: int = 1000
     check_stability: bool = True
 
