@@ -183,6 +183,7 @@ def short_runs(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_short_flume_partition_balance_and_outputs(short_runs):
     rough, d_rough = short_runs["rough"]
     smooth, _ = short_runs["smooth"]
@@ -243,6 +244,7 @@ def test_eq7_limits():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     from ticeboom.jamtheory import analyze_run
     s, d = short_runs["rough"]
@@ -292,6 +294,7 @@ def test_an_interrupted_run_still_writes_its_outputs(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short_runs, tmp_path):
     """Issue 5: with frictionless plane walls nothing but the boom can hold
     the cover, so the force through it grows linearly, f* = x*."""

@@ -183,12 +183,14 @@ def test_random_scene_dicts_give_a_case_or_a_validation_error(d):
 
 
 # ------------------------------------------------------------------ determinism and restart
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_same_scene_same_seed_same_results(reference, tmp_path):
     p, ref, _ = reference
     run_scene_file(p, tmp_path / "again", progress=False, render_final=False)
     assert_same_run(ref, tmp_path / "again")
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path):
     p, ref, ref_summary = reference
     out = tmp_path / "split"
@@ -206,6 +208,7 @@ def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_path):
     """Kill `ticeboom run` (all cores) at a random moment after its first
     checkpoint; the file opens and is consistent; --resume (one thread, here)
@@ -238,6 +241,7 @@ def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_p
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, tmp_path):
     p, ref, _ = reference
     out = tmp_path / "ctrl_c"
@@ -258,6 +262,7 @@ def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, 
     assert_same_run(ref, out)
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
     p, _, _ = reference
     out = tmp_path / "other"
@@ -285,18 +290,23 @@ def test_instability_guard_stops_before_nan_reaches_the_output(tmp_path, capsys)
             assert np.all(np.isfinite(f["snapshots"][k]["x"][()]))
 
 
-def test_guard_catches_the_overlap_of_a_too_large_step():
-    with pytest.raises(InstabilityError, match="dt too large|time step too large"):
-        case = case_from_dict({"name": "x", "channel": {"length": 4.0, "width": 0.6, "boom_x": 3.3,
-                                                        "barrier_upstream": 0.8, "cover_upstream": 2.6},
-                               "water": {}, "boom": {"segments": 2, "sag": 0.2}, "ice": {"max_floes": 120},
-                               "feed": {"start": "prefill"}, "numerics": {"dt": 0.08, "check_dt": False}})
-        sb, _ = build_flume(case)
-        sim = sb.build()
-        sim.set_water(cd=0.05, vw=0.5)
-        sim.advance(2000)
+def test_guard_stops_the_engine_at_the_step_it_blows_up():
+    """The in-kernel guard (speed or NaN) with dt far above the limit, on the
+    tiny flume's layout (its compiled kernels are reused)."""
+    import tomllib
+    case = case_from_dict(tomllib.loads(TINY.replace("skin = 0.008", "skin = 0.008\ndt = 0.08\ncheck_dt = false")))
+    sb, _ = build_flume(case)
+    sim = sb.build()
+    sim.set_water(cd=0.05, vw=0.5)
+    try:
+        with pytest.raises(InstabilityError, match="time step too large"):
+            sim.advance(2000)
+        assert np.all(np.isfinite(sim.state()["x"])) or sim.step_count < 2000
+    finally:
+        sim.release()
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_existing_output_folder_is_refused(reference, tmp_path, capsys):
     p, ref, _ = reference
     rc = cli_main(["run", str(p), "--out", str(ref), "--quiet"])
@@ -306,6 +316,7 @@ def test_existing_output_folder_is_refused(reference, tmp_path, capsys):
         run_scene_file(p, ref, progress=False)
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_unwritable_output_folder_is_a_clear_error(reference, tmp_path, capsys):
     p, _, _ = reference
     (tmp_path / "a_file").write_text("x")
@@ -314,6 +325,7 @@ def test_unwritable_output_folder_is_a_clear_error(reference, tmp_path, capsys):
     assert rc == 2 and "not writable" in err and "Traceback" not in err
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_disk_full_names_the_file_and_keeps_the_checkpoint(reference, tmp_path, monkeypatch):
     """The disk fills up after the first checkpoint: the error says so, the
     checkpoint is intact and --resume completes the run."""
@@ -338,6 +350,7 @@ def test_disk_full_names_the_file_and_keeps_the_checkpoint(reference, tmp_path, 
     assert_same_run(ref, out)
 
 
+@pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_resume_and_overwrite_together_is_an_error(reference, tmp_path):
     p, _, _ = reference
     with pytest.raises(SceneError, match="--resume/--overwrite"):

@@ -136,7 +136,11 @@ def analyze(path, porosity: float = 0.5) -> JamTheory:
     # (to the most downstream floe: the boom's sag holds ice beyond the dense head)
     grid = np.linspace(ext.edge_x, max(ext.head_x, float(x[act, 0].max()) + rho), 200)
     drag_x, pos = d["drag"][act, 0], x[act, 0]
-    F = np.array([drag_x[pos <= g].sum() + wf[wp[:, 0] <= g, 0].sum() for g in grid])
+    # wall forces are counted at the centre of the floe they act on, as the drag is:
+    # at rest the ice upstream of a section (by centres) is then exactly in balance
+    # with the contacts that cross it (the section force)
+    wc = x[d["static_body"][on_wall], 0]
+    F = np.array([drag_x[pos <= g].sum() + wf[wc <= g, 0].sum() for g in grid])
     x_star = (grid - ext.edge_x) / w
     f_star = F / (tau * w * w)
     # Fig. 9: probed thickness per metre from the boom, and Eq. 9
