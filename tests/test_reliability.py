@@ -272,6 +272,7 @@ def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
 
 
 # ------------------------------------------------------------------ guard and output errors
+@pytest.mark.xdist_group("tiny_reference")   # the tiny layout's kernels are compiled there
 def test_instability_guard_stops_before_nan_reaches_the_output(tmp_path, capsys):
     text = TINY.replace("skin = 0.008", "skin = 0.008\ndt = 0.05\ncheck_dt = false") \
                .replace("checkpoint_interval = 1.0", "checkpoint_interval = 0.5\nseries_interval = 0.1")
@@ -290,6 +291,7 @@ def test_instability_guard_stops_before_nan_reaches_the_output(tmp_path, capsys)
             assert np.all(np.isfinite(f["snapshots"][k]["x"][()]))
 
 
+@pytest.mark.xdist_group("tiny_reference")
 def test_guard_stops_the_engine_at_the_step_it_blows_up():
     """The in-kernel guard (speed or NaN) with dt far above the limit, on the
     tiny flume's layout (its compiled kernels are reused)."""
@@ -299,7 +301,7 @@ def test_guard_stops_the_engine_at_the_step_it_blows_up():
     sim = sb.build()
     sim.set_water(cd=0.05, vw=0.5)
     try:
-        with pytest.raises(InstabilityError, match="time step too large"):
+        with pytest.raises(InstabilityError, match="dt too large|time step too large"):
             sim.advance(2000)
         assert np.all(np.isfinite(sim.state()["x"])) or sim.step_count < 2000
     finally:

@@ -194,7 +194,11 @@ class FlumeRun:
         self.case_json = case_to_dict(case)
         self.scene_text = scene_text
         if self.mode == "resume":
-            self._resume()
+            try:
+                self._resume()
+            except BaseException:
+                self.sim.release()
+                raise
             return
         self.writer = self._new_writer(scene_text)
         c = case
@@ -303,6 +307,13 @@ class FlumeRun:
         if self.mode == "new":
             sim.set_water(cd=c.water.cd1, vw=0.0)
         self.t_sim0, self.t_start = sim.time, time.perf_counter()
+        try:
+            return self._loop()
+        finally:
+            sim.release()                           # its fields and kernels serve the next run of this layout
+
+    def _loop(self) -> dict:
+        c, sim, st = self.case, self.sim, self.st
         complete = True
         try:
             with _StopRequest() as stop:
@@ -327,7 +338,6 @@ class FlumeRun:
             st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest; resume from the last checkpoint)"
             complete = False
         except InstabilityError as e:               # keep what was good: rows so far, the last checkpoint
-            sim.release()
             self._end_progress()
             self.writer.close_after_error(dict(stop_reason=f"unstable: {e}", sim_time_s=sim.time))
             raise
@@ -336,10 +346,7 @@ class FlumeRun:
             self.writer.close_after_error(dict(stop_reason="error", sim_time_s=sim.time))
             raise
         self._end_progress()
-        try:
-            return self._finish(complete and not st.stop_reason.startswith("interrupted"))
-        finally:
-            sim.release()                           # its fields and kernels serve the next run of this layout
+        return self._finish(complete and not st.stop_reason.startswith("interrupted"))
 
     def interval(self, L: np.ndarray) -> str:
         """After one series interval: the stages of the module docstring.
