@@ -303,7 +303,6 @@ def test_guard_stops_the_engine_at_the_step_it_blows_up():
     try:
         with pytest.raises(InstabilityError, match="dt too large|time step too large"):
             sim.advance(2000)
-        assert np.all(np.isfinite(sim.state()["x"])) or sim.step_count < 2000
     finally:
         sim.release()
 

@@ -177,6 +177,19 @@ def eq7(x_star, mu1):
     return -np.expm1(-2.0 * mu1 * x_star) / (2.0 * mu1)
 
 
+def _save(fig, ax, xlabel: str, ylabel: str, title: str, path: Path):
+    """Label, legend, grid, write the PNG and close the figure."""
+    import matplotlib.pyplot as plt
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot(j: JamTheory, out: Path, title: str = ""):
     """fig8.png (f* against x* with Eq. 7) and fig9.png (thickness with Eq. 9)."""
     import matplotlib
@@ -186,26 +199,12 @@ def plot(j: JamTheory, out: Path, title: str = ""):
     ax.plot(j.fig8_x_star, j.fig8_f_star, "k", lw=1.2, label="drag - wall shear, integrated")
     xs = np.linspace(0, max(j.fig8_x_star), 200)
     ax.plot(xs, eq7(xs, j.mu1), "tab:red", ls="--", lw=1, label=f"Eq. 7, mu1 = {j.mu1:.3f}")
-    ax.set_xlabel("x* = x / w (from the upstream end of the jam)")
-    ax.set_ylabel("f* = f / (tau w)")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "fig8.png")
-    plt.close(fig)
+    _save(fig, ax, "x* = x / w (from the upstream end of the jam)", "f* = f / (tau w)", title, out / "fig8.png")
     fig, ax = plt.subplots(figsize=(6.5, 3.8), dpi=120)
     ax.bar(j.fig9_x_from_boom_m, np.array(j.fig9_H_m) * 1e3, width=1.0, color="k", label="probed, per metre")
     ax.plot(j.fig9_x_from_boom_m, np.array(j.fig9_H_theory_m) * 1e3, "tab:red", lw=1.2,
             label=f"Eq. 9, n = {j.porosity}, K1 = {j.K1:.2f}")
-    ax.set_xlabel("x from the boom [m]")
-    ax.set_ylabel("thickness [mm]")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "fig9.png")
-    plt.close(fig)
+    _save(fig, ax, "x from the boom [m]", "thickness [mm]", title, out / "fig9.png")
 
 
 def analyze_run(path, out=None) -> JamTheory:
