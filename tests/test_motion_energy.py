@@ -1,5 +1,7 @@
 """Rotation (Euler's equations, quaternions), energy bookkeeping, momentum,
 static loads, determinism."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -273,6 +275,19 @@ def test_dt_above_stability_limit_is_rejected():
         sb.freeze()
     # the limit is 2 sqrt(m_eff / k_n) with m_eff of a force at the rim: 9.7 ms (SPEC)
     assert tb.stability_limit([0.2029], [R1], [[2.416e-4] * 3], 2000.0) == pytest.approx(9.7e-3, rel=0.01)
+
+
+def test_dt_above_the_measured_dense_pack_limit_warns():
+    # allowed (below the estimate) but above 0.16 of it: what a dense two-layer pack stands
+    sb = builder(dt=3e-3)
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    with pytest.warns(tb.StabilityWarning, match=r"numerics.dt = 0.003 s .* 0.16 x"):
+        sb.freeze()
+    sb = builder(dt=1e-3)
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", tb.StabilityWarning)
+        sb.freeze()
 
 
 def test_missing_friction_is_reported():

@@ -127,6 +127,8 @@ BAD = [  # (replace, by, the field named in the message)
     ("[numerics]", "[numerics]\nmax_neighbours = 1000", "numerics.max_neighbours"),
     ("width = 0.6", "width = 0.6\ndepth = 0.01", "ice.thickness"),          # ice thicker than the water
     ("[channel]", "channel = [", "scene"),                                  # not TOML
+    ("skin = 0.008", 'skin = 0.008\nrotation = "rk4"', "numerics.rotation"),
+    ("skin = 0.008", "skin = 0.008\nreuse_distance = -1e-5", "numerics.reuse_distance"),
 ]
 
 

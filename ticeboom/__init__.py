@@ -6,10 +6,10 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")   # keep stdout clean (
 
 from .builder import ContactParams, Numerics, SceneBuilder, SceneData, stability_limit
 from .engine.kinds import BodyKind, EdgeRule, RotationScheme
-from .errors import ContactOverflowError, InstabilityError, SceneError, TiceboomError
+from .errors import ContactOverflowError, InstabilityError, SceneError, StabilityWarning, TiceboomError
 from .runtime import init
 
 __version__ = "0.1.0"
 __all__ = ["ContactParams", "Numerics", "SceneBuilder", "SceneData", "stability_limit", "BodyKind",
-           "EdgeRule", "RotationScheme", "ContactOverflowError", "InstabilityError", "SceneError",
+           "EdgeRule", "RotationScheme", "ContactOverflowError", "InstabilityError", "SceneError", "StabilityWarning",
            "TiceboomError", "init"]

@@ -16,6 +16,11 @@ case with Taichi's kernel profiler (stage 1 contacts, stage 2 motion, list
 rebuild, load buffers) against the wall time of `advance` (the rest is the
 Python side: one kernel launch and a status read per step). KIND flume uses
 the quick rough flume (scenes/quick_rough.toml) with its prefilled floes.
+
+`python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE... [--set
+K=V ...]` profiles a real run from its checkpoint (the full paper cases are
+only worth profiling mid-run): INTERVALS series intervals per reuse
+distance (numerics.reuse_distance, 0 = off), each in its own process.
 """
 from __future__ import annotations
 
@@ -147,6 +152,60 @@ def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> di
                         shares={k: v / wall for k, v in list(st.items()) + [("python", max(0.0, wall - kern))]})
     res["contacts"] = sim.contact_count()
     return res
+
+
+def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, intervals: int, threads: int = 1) -> dict:
+    """Per-stage kernel time of a real run continued from its checkpoint
+    (RUN_DIR/checkpoint.h5, written by `ticeboom run` with these overrides):
+    `intervals` series intervals (advance + the driver's measurements) in a
+    scratch folder, with numerics.reuse_distance = reuse. The checkpoint's
+    state is the same for every reuse distance (the shortcut starts afresh)."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+    import numpy as np
+    ti = _profile_init(threads)
+    from .checkpoint import read_checkpoint
+    from .run import FlumeRun
+    from .scenefile import case_to_dict, load_case
+    case0 = load_case(scene, overrides)
+    case = load_case(scene, {**overrides, "numerics.reuse_distance": reuse})
+    scratch = Path(tempfile.mkdtemp(prefix="ticeboom-profile-"))
+    try:
+        fr = FlumeRun(case, scratch / "run", progress=False, render_final=False)
+        arrays, host, _, _ = read_checkpoint(Path(run_dir) / "checkpoint.h5", case_to_dict(case0))
+        sim = fr.sim
+        sim.restore({k: v for k, v in arrays.items() if k not in sim._REUSE_FIELDS}, host["engine"])
+        fr.st, fr.waiting = host["run"], host["waiting"]
+        fr.rng.bit_generator.state = host["rng"]
+        t_start, active = sim.time, int(sim.active().sum())
+        fr.interval(sim.advance(fr.steps_per_row))            # warm-up interval (compile)
+        ti.profiler.clear_kernel_profiler_info()
+        adv = drv = 0.0
+        r0, e0 = sim.rebuild_count, sim.body_epoch.to_numpy().copy()
+        for _ in range(intervals):
+            t0 = time.perf_counter()
+            loads = sim.advance(fr.steps_per_row)
+            t1 = time.perf_counter()
+            fr.interval(loads)
+            drv += time.perf_counter() - t1
+            adv += t1 - t0
+        st = _classify(_kernel_records(ti))
+        steps = intervals * fr.steps_per_row
+        act = sim.active()
+        last = fr.st.rows[-1]
+        res = dict(scene=str(scene), run=str(run_dir), t_start_s=t_start, active_bodies=active, threads=threads,
+                   reuse_distance=reuse, steps=steps, step_ms=1e3 * adv / steps, driver_ms_per_step=1e3 * drv / steps,
+                   stages_ms_per_step={k: 1e3 * v / steps for k, v in st.items()},
+                   python_ms_per_step=1e3 * max(0.0, adv - sum(st.values())) / steps,
+                   rebuilds=sim.rebuild_count - r0, contacts=sim.contact_count(),
+                   new_epochs_per_body_step=float((sim.body_epoch.to_numpy() - e0)[act].mean() / steps),
+                   wall_force_N=last["wall_force"], boom_force_N=last["boom_force"],
+                   barrier_force_N=last["barrier_force"], x_abs_sum_m=float(np.abs(sim.state()["x"][act]).sum()))
+        sim.release()
+        return res
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 # ---------------------------------------------------------------- driver
@@ -300,6 +359,26 @@ if __name__ == "__main__":
     if sys.argv[1] == "table":
         with open(sys.argv[2]) as f:
             print(markdown(json.load(f)))
+        sys.exit(0)
+    if sys.argv[1] == "profile-run":
+        # python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set K=V ...]
+        from .run import parse_overrides
+        argv = sys.argv[2:]
+        sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+        pos = [a for i, a in enumerate(argv) if a != "--set" and (i == 0 or argv[i - 1] != "--set")]
+        scene, run_dir, intervals, reuses = pos[0], pos[1], int(pos[2]), pos[3:]
+        out = []
+        for r in reuses:                      # each in its own process: a fresh profiler and compile
+            cmd = [sys.executable, "-c", "import json, sys; from ticeboom.bench import profile_run; "
+                   "from ticeboom.run import parse_overrides; a = json.loads(sys.argv[1]); "
+                   "print(json.dumps(profile_run(a[0], a[1], parse_overrides(a[2]), a[3], a[4])))",
+                   json.dumps([scene, run_dir, sets, float(r), intervals])]
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            if p.returncode:
+                sys.exit(p.stderr[-2000:])
+            out.append(json.loads(p.stdout.strip().splitlines()[-1]))
+            print(f"reuse {r}: {out[-1]['step_ms']:.2f} ms/step", file=sys.stderr)
+        print(json.dumps(out, indent=1))
         sys.exit(0)
     if sys.argv[1] == "profile":
         kind, n, steps, settle, th = sys.argv[2:7]

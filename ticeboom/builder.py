@@ -7,12 +7,13 @@ arrays; :meth:`SceneBuilder.build` validates them, freezes them into a
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .engine.kinds import BodyKind, EdgeRule, RotationScheme
-from .errors import SceneError
+from .errors import SceneError, StabilityWarning
 from .shapes import capsule_mass_properties, disk_mass_properties
 
 
@@ -43,6 +44,14 @@ class Numerics:
     guard [m/s]; max_overlap: instability guard on an overlap, as a fraction
     of the two dilation radii (1: the cores touch; default 0.9, so intersecting cores always trip it) [-]; load_chunk: steps of static-body loads buffered on device;
     check_stability: refuse dt above the stability limit at build (False only to stress-test the guards).
+    reuse_distance: resting-pair shortcut [m] (0: off). A disk-disk pair
+    that is not a face contact keeps the closest points of its last
+    narrow-phase evaluation, carried rigidly with both bodies, while
+    neither body's core has moved more than this (translation plus rim
+    chord of the rotation) from where it was then; the carried points are
+    feasible, so the gap is over-estimated by at most about
+    (2 reuse_distance)^2 / R1 (the distance is stationary at the closest
+    points). Floes at rest in a jam then skip the rim search.
     """
     dt: float = 1e-3
     skin: float = 4e-3
@@ -54,6 +63,7 @@ class Numerics:
     max_overlap: float = 0.9
     load_chunk: int = 1000
     check_stability: bool = True
+    reuse_distance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -390,6 +400,9 @@ class SceneBuilder:
         for nm in ("dt", "skin", "max_speed", "max_overlap"):
             if not getattr(num, nm) > 0:
                 raise SceneError(f"numerics.{nm}", getattr(num, nm), "> 0 required")
+        if not (np.isfinite(num.reuse_distance) and 0.0 <= num.reuse_distance <= 0.1 * num.skin):
+            raise SceneError("numerics.reuse_distance", num.reuse_distance,
+                             f"0 (off) to 0.1 x skin = {0.1 * num.skin:.3g} m")
         for nm in ("kn", "kt_ratio"):
             if not getattr(con, nm) > 0:
                 raise SceneError(f"contact.{nm}", getattr(con, nm), "> 0 required")
@@ -399,6 +412,8 @@ class SceneBuilder:
         if num.dt > dt_lim and num.check_stability:
             raise SceneError("numerics.dt", num.dt,
                              f"at most the stability limit {dt_lim:.3g} s for these bodies and k_n")
+        if num.dt > DENSE_PACK_FACTOR * dt_lim and num.check_stability:
+            warnings.warn(dense_pack_warning(num.dt, dt_lim), StabilityWarning, stacklevel=3)
         for ends, k, c, rest, tname in self._tethers:
             for b, frac, _ in ends:
                 if b >= 0 and b < len(B["mass"]):
@@ -462,6 +477,19 @@ class SceneBuilder:
         the same layout: Simulation.create) and return a Simulation."""
         from .engine.solver import Simulation
         return Simulation.create(self.freeze())
+
+
+# Largest stable dt measured for a dense two-layer floe pack (ticeboom stability,
+# docs/results/stability.json): 0.168 of stability_limit; loose floating ice
+# stands more (the short flume runs at 2 ms, 0.27 of it, docs/results/pareto.md).
+DENSE_PACK_FACTOR = 0.16
+
+
+def dense_pack_warning(dt: float, dt_lim: float) -> str:
+    return (f"numerics.dt = {dt:.3g} s is above {DENSE_PACK_FACTOR} x the stability estimate {dt_lim:.3g} s "
+            f"= {DENSE_PACK_FACTOR * dt_lim:.3g} s, the largest dt a dense two-layer floe pack was measured to "
+            f"stand (docs/performance.md); loose floating ice stands more, and the energy guard stops a run "
+            f"that goes unstable")
 
 
 def stability_limit(mass, R1, inertia, kn) -> float:

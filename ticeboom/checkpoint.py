@@ -51,6 +51,18 @@ def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case
         raise OutputError(f"could not write the checkpoint {path}: {e}; the previous checkpoint is kept") from None
 
 
+def _with_defaults(saved: dict) -> dict:
+    """A saved case with the keys added since it was written set to their
+    defaults (the behaviour the run had): a checkpoint stays valid when a
+    new key keeps its default."""
+    from .scenefile import Case, case_to_dict
+    full = json.loads(json.dumps(case_to_dict(Case()), sort_keys=True))
+    for t, v in full.items():
+        if isinstance(v, dict) and isinstance(saved.get(t), dict):
+            saved[t] = {**v, **saved[t]}
+    return saved
+
+
 def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray], dict, int, float]:
     """(arrays, host, step, time) of a checkpoint written for the same case
     by this ticeboom version; SceneError otherwise."""
@@ -69,6 +81,7 @@ def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray],
         raise SceneError("checkpoint", str(path),
                          f"a checkpoint of ticeboom {__version__} (it was written by {version})")
     now = json.loads(json.dumps(case_json, sort_keys=True))
+    saved = _with_defaults(saved)
     if saved != now:
         diff = sorted(f"{t}.{k}" for t in now if isinstance(now[t], dict)
                       for k in now[t] if saved.get(t, {}).get(k) != now[t][k])

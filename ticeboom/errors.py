@@ -29,3 +29,7 @@ class OutputError(TiceboomError, OSError):
 
 class OutputExistsError(OutputError):
     """The output folder already holds a run: use overwrite or resume."""
+
+
+class StabilityWarning(UserWarning):
+    """numerics.dt is allowed but above what dense packs were measured to stand."""

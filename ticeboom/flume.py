@@ -25,6 +25,7 @@ import numpy as np
 
 from .buoyancy_tables import draft_capsule_horizontal, draft_flat
 from .builder import ContactParams, Numerics, SceneBuilder
+from .engine.kinds import RotationScheme
 from .errors import SceneError
 from .materials import RHO_ICE, RHO_WATER, Friction, add_paper_materials
 from .scenefile import Case
@@ -87,7 +88,9 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     ch, wat, ice, bm, fd = case.channel, case.water, case.ice, case.boom, case.feed
     rng = np.random.default_rng(case.seed)
     num = Numerics(dt=case.numerics.dt, skin=case.numerics.skin, max_neighbours=case.numerics.max_neighbours,
-                   check_stability=case.numerics.check_dt)
+                   check_stability=case.numerics.check_dt,
+                   rotation=RotationScheme[case.numerics.rotation.upper()],
+                   reuse_distance=case.numerics.reuse_distance)
     sb = SceneBuilder(contact=ContactParams(), numerics=num)
     fr = case.friction
     add_paper_materials(sb, Friction(ice_flat=fr.ice_flat, ice_edge=fr.ice_edge, boom=fr.boom,

@@ -18,7 +18,7 @@ naming the file, the key, the value and what is allowed. SI units.
                 cable_stiffness, cable_damping
     [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing
     [run]       phase1_max, phase2_max, rest_speed, rest_hold, average, fail_fraction, settle
-    [numerics]  dt, skin, max_neighbours, threads, energy_tolerance, check_dt
+    [numerics]  dt, skin, max_neighbours, threads, energy_tolerance, check_dt, rotation, reuse_distance
     [output]    series_interval, snapshot_interval, probes, probe_diameter, checkpoint_interval
 """
 from __future__ import annotations
@@ -119,6 +119,8 @@ class NumericsTable:
     threads: int = 0                      # 0: Taichi's default
     energy_tolerance: float = 0.05        # the run stops if the energy balance error exceeds this [-]
     check_dt: bool = True                 # refuse dt above the stability limit (false: stress tests only)
+    rotation: str = "walton_braun"        # rotational integrator: the paper's, or "exponential"
+    reuse_distance: float = 0.0           # m: resting-pair shortcut (builder.Numerics), 0: off
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,7 @@ TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTa
 
 # (test, what is allowed); keys not listed must be > 0
 CHOICES = {"channel.walls": ("rough", "smooth"), "water.area": ("section", "covered"),
-           "feed.start": ("feed", "prefill")}
+           "feed.start": ("feed", "prefill"), "numerics.rotation": ("walton_braun", "exponential")}
 RULES = {
     "channel.cylinder_top": (lambda v: v >= 0, ">= 0 m"),
     "water.cd1": (lambda v: v >= 0, ">= 0"), "water.cd2": (lambda v: v >= 0, ">= 0"),
@@ -181,6 +183,7 @@ RULES = {
     "run.fail_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
     "run.settle": (lambda v: v >= 0, ">= 0 s"),
     "numerics.threads": (lambda v: v >= 0, ">= 0 (0: default)"),
+    "numerics.reuse_distance": (lambda v: 0 <= v <= 1e-3, "0 (off) to 1e-3 m"),
     "ice.max_floes": (lambda v: 1 <= v <= 200_000, "1 to 200000"),
     "output.probes": (lambda v: 0 <= v <= 1_000_000, "0 to 1e6"),
     "numerics.max_neighbours": (lambda v: 4 <= v <= 256, "4 to 256"),

@@ -16,6 +16,7 @@ from . import neighbours
 from . import quaternion as quat
 from . import tethers
 from . import water
+from .kinds import BodyKind
 
 vec3 = ti.math.vec3
 EZ = vec3(0.0, 0.0, 1.0)
@@ -109,6 +110,47 @@ def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f
 
 
 @ti.func
+def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
+    """geo.body_body for slot k of body i (partner j), or, with the
+    resting-pair shortcut (Numerics.reuse_distance), the slot's closest points
+    of an earlier step carried rigidly with both bodies: used while both
+    bodies are in the epochs they were computed in and the pair is not a
+    face contact (the lens geometry is recomputed every step; a contact that
+    turned into a face contact is evaluated afresh)."""
+    kj = s.body_kind[j]
+    R1j = s.body_R1[j]
+    pa = xi
+    pb = xj
+    ea = 1
+    eb = 1
+    face = 0
+    pc = xi
+    sn = 0.0
+    gap_c = 0.0
+    fresh = 1
+    if ti.static(s.contact_cache):
+        if s.pair_epa[i, k] == s.body_epoch[i] and s.pair_epb[i, k] == s.body_epoch[j]:
+            pa = xi + quat.rotate(s.body_q[i], s.pair_pa[i, k])
+            pb = xj + quat.rotate(s.body_q[j], s.pair_pb[i, k])
+            face, pc, sn, gap_c = geo.face_lens(xi, ni, R1i, xj, nj, R1j, pa, tol)
+            if face == 0:
+                fresh = 0
+                ea = geo.on_rim(pa, xi, R1i)
+                eb = geo.on_rim(pb, xj, R1j)
+    if fresh == 1:
+        pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
+            ki, xi, ni, R1i, kj, xj, nj, R1j, tol, s.has_segment_bodies)
+        if ti.static(s.contact_cache):
+            s.pair_epa[i, k] = -1
+            if face == 0 and ki == BodyKind.DISK and kj == BodyKind.DISK:
+                s.pair_pa[i, k] = quat.rotate_inv(s.body_q[i], pa - xi)
+                s.pair_pb[i, k] = quat.rotate_inv(s.body_q[j], pb - xj)
+                s.pair_epa[i, k] = s.body_epoch[i]
+                s.pair_epb[i, k] = s.body_epoch[j]
+    return pa, pb, ea, eb, face, pc, sn, gap_c
+
+
+@ti.func
 def body_contacts(s: ti.template(), i, rec, parity):
     """All forces on body i for this step except gravity (stage 1): contacts,
     then water."""
@@ -139,8 +181,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
             nj = quat.rotate(s.body_q[j], EZ)
             vj, wj = predicted_motion(s, j)
             mj = s.body_material[j]
-            pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
-                ki, xi, ni, R1i, s.body_kind[j], xj, nj, s.body_R1[j], tol, s.has_segment_bodies)
+            pa, pb, ea, eb, face, pc, sn, gap_c = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
             n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(),
                                          face, pc, sn, gap_c, tau)
             guard_overlap(s, i, delta, R2i + s.body_R2[j])

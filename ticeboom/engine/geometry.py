@@ -378,7 +378,7 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
 
 
 @ti.func
-def _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
+def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
     """Face flag, lens centre pc on A's plane, sine of the angle between the
     faces and the gap at pc (see disk_disk)."""
     face = 0
@@ -451,7 +451,7 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
         else:
             pa = a2
             pb = b2
-    face, pc, sn, gap_c = _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
+    face, pc, sn, gap_c = face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
     return pa, pb, face, pc, sn, gap_c
 
 
@@ -473,7 +473,7 @@ def disk_disk_reference(ca, na, Ra, cb, nb, Rb, par_tol):
         else:
             pa = a2
             pb = b2
-    face, pc, sn, gap_c = _face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
+    face, pc, sn, gap_c = face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
     return pa, pb, face, pc, sn, gap_c
 
 

@@ -66,6 +66,15 @@ def gather_forces(s: ti.template(), i):
 
 
 @ti.func
+def core_displacement(s: ti.template(), i, x0, q0):
+    """Largest displacement of a core point of body i since pose (x0, q0) [m]:
+    translation plus the chord 2 R1 sin(theta/2) of the rotation."""
+    c = ti.abs(s.body_q[i].dot(q0))
+    chord = 2.0 * s.body_R1[i] * ti.sqrt(ti.max(0.0, 1.0 - ti.min(c, 1.0) ** 2))
+    return (s.body_x[i] - x0).norm() + chord
+
+
+@ti.func
 def move_body(s: ti.template(), i):
     """Stage 2: integrate body i; flag a list rebuild or an instability."""
     dt = s.dt[None]
@@ -86,11 +95,15 @@ def move_body(s: ti.template(), i):
         s.body_alpha[i] = al
         s.body_q[i] = advance_quaternion(q, w, dt, s.exponential)
     # surface displacement since the last build: translation + rim chord of the rotation
-    c = ti.abs(s.body_q[i].dot(s.body_q_ref[i]))
-    chord = 2.0 * s.body_R1[i] * ti.sqrt(ti.max(0.0, 1.0 - ti.min(c, 1.0) ** 2))
-    disp = (s.body_x[i] - s.body_x_ref[i]).norm() + chord
-    if not (disp <= 0.5 * s.skin[None]):
+    if not (core_displacement(s, i, s.body_x_ref[i], s.body_q_ref[i]) <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)
+    if ti.static(s.contact_cache):
+        # resting pairs: a new epoch (its pairs' closest points are recomputed)
+        # once the core moved reuse_distance from where the epoch started
+        if not (core_displacement(s, i, s.cache_x[i], s.cache_q[i]) <= s.reuse[None]):
+            s.body_epoch[i] += 1
+            s.cache_x[i] = s.body_x[i]
+            s.cache_q[i] = s.body_q[i]
     if not (v.norm() <= s.max_speed[None]):
         ti.atomic_or(s.status[None], 2)
         ti.atomic_max(s.bad_body[None], i)

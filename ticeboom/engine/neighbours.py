@@ -63,6 +63,11 @@ def save_old_lists(s: ti.template(), i):
     for k in range(s.pair_count[i]):
         s.old_j[i, k] = s.pair_j[i, k]
         s.old_ft[i, k] = s.pair_ft[i, k]
+        if ti.static(s.contact_cache):
+            s.old_pa[i, k] = s.pair_pa[i, k]
+            s.old_pb[i, k] = s.pair_pb[i, k]
+            s.old_epa[i, k] = s.pair_epa[i, k]
+            s.old_epb[i, k] = s.pair_epb[i, k]
     s.old_scount[i] = s.spair_count[i]
     for k in range(s.spair_count[i]):
         s.old_sid[i, k] = s.spair_id[i, k]
@@ -120,9 +125,17 @@ def build_lists(s: ti.template(), i, skin):
         ft = ti.math.vec3(0.0)
         while o < s.old_count[i] and s.old_j[i, o] < j:
             o += 1
-        if o < s.old_count[i] and s.old_j[i, o] == j:
+        found = o < s.old_count[i] and s.old_j[i, o] == j
+        if found:
             ft = s.old_ft[i, o]
         s.pair_ft[i, k] = ft
+        if ti.static(s.contact_cache):           # the resting-pair geometry goes with its pair
+            s.pair_epa[i, k] = -1
+            if found:
+                s.pair_pa[i, k] = s.old_pa[i, o]
+                s.pair_pb[i, k] = s.old_pb[i, o]
+                s.pair_epa[i, k] = s.old_epa[i, o]
+                s.pair_epb[i, k] = s.old_epb[i, o]
         r = ti.atomic_add(s.rev_count[j], 1)
         if r < s.max_pairs:
             s.rev_ref[j, r] = i * s.max_pairs + k

@@ -144,6 +144,7 @@ class Simulation:
         self.rotation = True
         self.exponential = num.rotation == RotationScheme.EXPONENTIAL
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
+        self.contact_cache = bool(num.reuse_distance > 0)    # resting-pair shortcut compiled in
         self.chunk = int(num.load_chunk)
         w = scene.water
         self.has_water = w is not None
@@ -258,6 +259,17 @@ class Simulation:
         self.old_count = ti.field(i32, shape=n)
         self.old_j = ti.field(i32, shape=(n, M))
         self.old_ft = V3((n, M))
+        # resting-pair shortcut (Numerics.reuse_distance): per body the pose its
+        # epoch started at; per slot the closest points in the two body frames
+        # and the epochs they were computed in (-1: none)
+        C = (n, M) if self.contact_cache else (1, 1)
+        self.cache_x = V3(n)
+        self.cache_q = ti.Vector.field(4, f64, shape=n)
+        self.body_epoch = ti.field(i32, shape=n)
+        self.pair_pa, self.pair_pb, self.old_pa, self.old_pb = V3(C), V3(C), V3(C), V3(C)
+        self.pair_epa, self.pair_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
+        self.old_epa, self.old_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
+        self.reuse = ti.field(f64, shape=())
         # static segment slots and plane slots
         self.spair_count = ti.field(i32, shape=n)
         self.spair_id = ti.field(i32, shape=(n, MS))
@@ -391,6 +403,19 @@ class Simulation:
         self.body_v.from_numpy(sc.v)
         self.body_q.from_numpy(sc.q)
         self.body_w.from_numpy(sc.w)
+        self.reuse[None] = num.reuse_distance
+        self._reset_reuse()
+
+    _REUSE_FIELDS = ("cache_x", "cache_q", "body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb",
+                     "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse")
+
+    def _reset_reuse(self):
+        """No reusable pair geometry: every slot is evaluated at the next step."""
+        self.cache_x.copy_from(self.body_x)
+        self.cache_q.copy_from(self.body_q)
+        self.body_epoch.fill(0)
+        for f in (self.pair_epa, self.pair_epb, self.old_epa, self.old_epb):
+            f.fill(-1)
 
     # ---------------------------------------------------------------- kernels
     @ti.kernel
@@ -537,11 +562,23 @@ class Simulation:
             f.from_numpy(a)
         act[idx] = 1
         self.body_active.from_numpy(act)
+        if self.contact_cache:
+            self._new_epoch(idx)
         sc = self.scene
         e = (0.5 * sc.mass[idx] * np.sum(v * v, 1) + 0.5 * np.sum(sc.inertia[idx] * w * w, 1)
              - sc.mass[idx] * (x @ sc.gravity) + self._host_buoyancy_energy(idx, x, _rotate_z(q)))
         self._exchanged += float(e.sum())
         self._rebuild()
+
+    def _new_epoch(self, idx):
+        """Bodies idx were moved by the host: none of their pair geometry is reused."""
+        for f, src in ((self.cache_x, self.body_x), (self.cache_q, self.body_q)):
+            a, b = f.to_numpy(), src.to_numpy()
+            a[idx] = b[idx]
+            f.from_numpy(a)
+        e = self.body_epoch.to_numpy()
+        e[idx] += 1
+        self.body_epoch.from_numpy(e)
 
     def deactivate(self, idx):
         """Take bodies out of the run (e.g. ice that left the channel). Their
@@ -633,6 +670,10 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
+        missing = set(fields) - set(arrays)
+        missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
+        if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh
+            fields = {k: f for k, f in fields.items() if k in arrays}
         if set(arrays) != set(fields):
             raise SceneError("checkpoint", sorted(set(arrays) ^ set(fields))[:5],
                              "the fields of a simulation built from the same scene and ticeboom version")
@@ -644,6 +685,9 @@ class Simulation:
             f.from_numpy(arrays[k])
         for k in self._HOST:
             setattr(self, k, host[k])
+        if missing_reuse:
+            self.reuse[None] = self.scene.numerics.reuse_distance
+            self._reset_reuse()
 
     # ---------------------------------------------------------------- read-back
     def state(self) -> dict[str, np.ndarray]:

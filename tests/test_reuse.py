@@ -1,0 +1,96 @@
+"""The resting-pair shortcut (Numerics.reuse_distance, issue 7): a disk-disk
+pair keeps its closest points, carried with both bodies, while neither core
+moved more than reuse_distance since they were computed."""
+import numpy as np
+import pytest
+
+import ticeboom as tb
+from physics_helpers import R1, R2, builder
+
+REUSE = 1e-5
+
+
+def _drifting(reuse):
+    # 16 floes 1 cm apart drifting at 0.3 m/s plus random velocities, colliding
+    rng = np.random.default_rng(3)
+    sb = builder(dt=1e-3, reuse_distance=reuse)
+    g = np.linspace(0, 0.45, 4)
+    x = np.array([[a, b, 0.0] for a in g for b in g])
+    v = rng.normal(scale=0.2, size=(len(x), 3)) * [1, 1, 0.02] + [0.3, 0.0, 0.0]
+    sb.add_floes(x, R1, R2, v=v)
+    return sb.build()
+
+
+def test_shortcut_changes_nothing_while_every_body_moves():
+    # every core moves more than reuse_distance each step: every pair is
+    # evaluated afresh, so the run is bit for bit the run without the shortcut
+    runs = []
+    for reuse in (0.0, REUSE):
+        sim = _drifting(reuse)
+        touched = 0
+        for _ in range(30):
+            sim.advance(10, loads=False)
+            touched += sim.contact_count()
+        st = sim.state()
+        runs.append((st["x"].tobytes(), st["q"].tobytes(), st["v"].tobytes()))
+        if reuse:
+            assert (sim.body_epoch.to_numpy() == 300).all()     # a new epoch every step
+            assert touched > 20                                     # the floes did collide
+        sim.release()
+    assert runs[0] == runs[1]
+
+
+def _row_against_a_wall(reuse):
+    # eight floes in a row on a bed, pushed against the wall x = 0 by a tilted
+    # gravity (frictionless bed and wall): rim-to-rim contacts in compression, at rest after settling
+    sb = builder(dt=1e-3, eta=20.0, gravity=(-0.4, 0.0, -9.81), mu_wall=0.0, reuse_distance=reuse)
+    sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
+    sb.add_plane((0, 0, 0), (1, 0, 0), "wall", name="end")
+    d = 2 * (R1 + R2)
+    sb.add_floes([[0.5 * d + k * (d + 2e-3), 0.0, R2] for k in range(8)], R1, R2)
+    return sb.build()
+
+
+def test_resting_row_with_the_shortcut_matches_within_its_bound():
+    out = {}
+    for reuse in (0.0, REUSE):
+        sim = _row_against_a_wall(reuse)
+        sim.advance(3000, loads=False)                 # slide into contact and settle
+        e0 = sim.body_epoch.to_numpy().copy()
+        loads = sim.advance(1000)
+        c = sim.contacts()
+        out[reuse] = dict(end=-loads[-100:, 1, 0].mean(), weight_x=0.4 * sim.scene.mass.sum(), x=sim.state()["x"], pairs=len(c["pair_i"]),
+                          fn=np.sort(np.linalg.norm(c["pair_force"], axis=1)),
+                          epochs=sim.body_epoch.to_numpy() - e0, balance=sim.energy().balance_error)
+        sim.release()
+    off, on = out[0.0], out[REUSE]
+    assert off["end"] == pytest.approx(off["weight_x"], rel=5e-3)   # the wall carries the row
+    assert on["pairs"] == off["pairs"] == 7                       # seven rim contacts
+    assert on["epochs"].max() < 100                               # at rest: few new epochs in 1000 steps
+    # the shortcut over-estimates a gap by at most about (2 reuse)^2 / R1 = 6e-9 m;
+    # here (measured) 2e-16 m in positions, 1e-12 relative in the contact forces
+    assert np.abs(on["x"] - off["x"]).max() < 1e-9
+    assert on["end"] == pytest.approx(off["end"], rel=1e-9)
+    assert on["fn"] == pytest.approx(off["fn"], rel=1e-8)
+    assert on["balance"] < 0.02
+
+
+def test_checkpoint_from_before_the_shortcut_restores_with_it_reset():
+    sim = _row_against_a_wall(REUSE)
+    sim.advance(500, loads=False)
+    arrays, host = sim.full_state()
+    old = {k: v for k, v in arrays.items() if k not in sim._REUSE_FIELDS}
+    x_before = sim.state()["x"]
+    sim.restore(old, host)
+    assert (sim.pair_epa.to_numpy() == -1).all()                  # nothing reused at the next step
+    assert np.array_equal(sim.state()["x"], x_before)
+    sim.advance(10, loads=False)
+    sim.release()
+
+
+@pytest.mark.parametrize("value", [-1e-6, 1e-3, float("nan")])
+def test_bad_reuse_distance_is_refused_naming_the_field(value):
+    sb = builder(dt=1e-3, reuse_distance=value)            # skin 4 mm: at most 0.4 mm
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    with pytest.raises(tb.SceneError, match="numerics.reuse_distance"):
+        sb.build()

@@ -1,0 +1,183 @@
+"""Run time against error (issue 7): the Pareto table of the numerical options.
+
+Input: sweep folders (ticeboom sweep, scenes/sweeps/pareto_*.toml) of one
+short flume, each option run with several seeds. A granular flume is chaotic:
+two runs that differ in the last bit of one contact end in different jams,
+so the error of an option is the difference of its *ensemble mean* from the
+reference ensemble (dt = 0.25 ms), given with its standard error; a
+difference smaller than about two standard errors is not resolved by that
+many seeds.
+
+For each option (the sweep's varied keys; the other numerics at their
+defaults) and each quantity users read, F_boom, F_wall, F_boom + F_wall, H2
+and the cover length, the table gives the mean, the difference from the
+reference in per cent and its standard error; plus the mean energy balance
+error and the run time (mean wall time and its ratio to the reference; the
+runs of one sweep share the machine the same way, so compare ratios).
+An option is on the Pareto front when no other is both faster and has a
+smaller largest resolved error.
+
+    python -m ticeboom.pareto runs/pareto --out docs/results       # pareto.csv, pareto.md, pareto.png
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SceneError
+
+QUANTITIES = [("boom_force_N", "F_boom"), ("wall_force_N", "F_wall"), ("total_force_N", "F_boom+F_wall"),
+              ("H2_m", "H2"), ("length_m", "length")]
+DEFAULTS = {"numerics.dt": 1e-3, "numerics.skin": 0.012, "numerics.rotation": "walton_braun",
+            "numerics.reuse_distance": 0.0}
+REFERENCE = {**DEFAULTS, "numerics.dt": 2.5e-4}
+
+
+def _value(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_runs(folders) -> list[dict]:
+    """Finished runs of the sweep folders, each with its full option set."""
+    runs = []
+    for folder in folders:
+        path = Path(folder) / "sweep.csv"
+        if not path.is_file():
+            raise SceneError("sweep folder", str(folder), "a folder with sweep.csv (ticeboom sweep --out)")
+        with open(path) as f:
+            for row in csv.DictReader(f):
+                if not (row["status"] == "done" or row["status"].startswith("retried")):
+                    continue
+                opts = dict(DEFAULTS)
+                opts.update({k: _value(v) for k, v in row.items() if k in DEFAULTS})
+                r = {k: _value(v) for k, v in row.items()}
+                r["total_force_N"] = r["boom_force_N"] + r["wall_force_N"]
+                r["options"] = tuple(sorted(opts.items()))
+                runs.append(r)
+    return runs
+
+
+def _label(options: tuple) -> str:
+    d = dict(options)
+    parts = [f"dt {d['numerics.dt'] * 1e3:g} ms"]
+    if d["numerics.skin"] != DEFAULTS["numerics.skin"]:
+        parts.append(f"skin {d['numerics.skin'] * 1e3:g} mm")
+    if d["numerics.rotation"] != DEFAULTS["numerics.rotation"]:
+        parts.append(str(d["numerics.rotation"]))
+    if d["numerics.reuse_distance"]:
+        parts.append(f"reuse {d['numerics.reuse_distance'] * 1e6:g} um")
+    return ", ".join(parts)
+
+
+def table(runs: list[dict]) -> list[dict]:
+    """One row per option set: ensemble means, differences from the
+    reference with standard errors, run time; Pareto flag."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault(r["options"], []).append(r)
+    ref_key = tuple(sorted(REFERENCE.items()))
+    if ref_key not in groups:
+        raise SceneError("runs", "no reference", "runs at dt = 0.25 ms with default options (pareto_dt.toml)")
+    stats = {}
+    for key, rs in groups.items():
+        s = {}
+        for q, _ in QUANTITIES:
+            v = np.array([r[q] for r in rs], float)
+            s[q] = (v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan"))
+        s["wall"] = float(np.mean([r["wall_time_s"] for r in rs]))
+        s["energy"] = float(np.mean([r["energy_balance_error"] for r in rs]))
+        s["held"] = sum(bool(r["boom_held"]) for r in rs)
+        s["n"] = len(rs)
+        stats[key] = s
+    ref = stats[ref_key]
+    rows = []
+    for key, s in sorted(stats.items(), key=lambda kv: -kv[1]["wall"]):
+        row = dict(options=_label(key), seeds=s["n"], boom_held=f"{s['held']}/{s['n']}",
+                   wall_time_s=s["wall"], time_ratio=s["wall"] / ref["wall"], energy_balance_error=s["energy"])
+        worst = 0.0
+        for q, name in QUANTITIES:
+            m, se = s[q]
+            m0, se0 = ref[q]
+            diff = 100.0 * (m - m0) / m0
+            err = 100.0 * math.sqrt(se ** 2 + se0 ** 2) / abs(m0) if key != ref_key else 100.0 * se0 / abs(m0)
+            row[f"{name}_mean"] = m
+            row[f"{name}_diff_pct"] = diff if key != ref_key else 0.0
+            row[f"{name}_se_pct"] = err
+            if key != ref_key and abs(diff) > 2 * err:
+                worst = max(worst, abs(diff))
+        row["largest_resolved_diff_pct"] = worst
+        rows.append(row)
+    for row in rows:
+        row["pareto"] = not any(o["time_ratio"] < row["time_ratio"] and
+                                o["largest_resolved_diff_pct"] <= row["largest_resolved_diff_pct"]
+                                for o in rows if o is not row)
+    return rows
+
+
+def write(rows: list[dict], out: Path, command: str):
+    out.mkdir(parents=True, exist_ok=True)
+    cols = list(rows[0])
+    with open(out / "pareto.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    head = ["options", "seeds", "held", "run time (s)", "time / ref"] + \
+        [f"{n} (diff ± se, %)" for _, n in QUANTITIES] + ["energy error", "Pareto"]
+    lines = ["# Run time against error (issue 7)", "",
+             f"Produced by `{command}`. Means over the seeds; differences from the dt = 0.25 ms reference "
+             "ensemble, ± the standard error of the difference (a difference within about two of them is "
+             "not resolved by this many seeds). Run time: mean wall time of one run on one thread.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["options"], str(r["seeds"]), r["boom_held"], f"{r['wall_time_s']:.0f}", f"{r['time_ratio']:.2f}"]
+        for _, n in QUANTITIES:
+            cells.append(f"{r[n + '_mean']:.4g} ({r[n + '_diff_pct']:+.1f} ± {r[n + '_se_pct']:.1f})")
+        cells += [f"{r['energy_balance_error']:.1e}", "yes" if r["pareto"] else ""]
+        lines.append("| " + " | ".join(cells) + " |")
+    (out / "pareto.md").write_text("\n".join(lines) + "\n")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for r in rows:
+        for (_, n), mk in zip(QUANTITIES[:3], "ovs"):
+            ax.errorbar(r["time_ratio"], abs(r[n + "_diff_pct"]), yerr=r[n + "_se_pct"], fmt=mk, ms=5,
+                        color="C0" if r["pareto"] else "0.6", alpha=0.8)
+        ax.annotate(r["options"], (r["time_ratio"], abs(r["F_boom_diff_pct"])), fontsize=6,
+                    xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_xlabel("run time / reference (dt = 0.25 ms)")
+    ax.set_ylabel("|difference of the ensemble mean| (%)\nF_boom (o), F_wall (v), total (s)")
+    ax.set_title("Short rough flume: run time against error (blue: Pareto front)")
+    fig.tight_layout()
+    fig.savefig(out / "pareto.png", dpi=130)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ticeboom.pareto", description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", help="a folder holding the sweep folders (runs/pareto), or sweep folders",
+                   nargs="+")
+    p.add_argument("--out", default="docs/results")
+    a = p.parse_args(argv)
+    folders = []
+    for f in a.runs:
+        f = Path(f)
+        folders += [f] if (f / "sweep.csv").is_file() else sorted(d for d in f.iterdir() if (d / "sweep.csv").is_file())
+    rows = table(read_runs(folders))
+    write(rows, Path(a.out), "python -m ticeboom.pareto " + " ".join(a.runs) + f" --out {a.out}")
+    print((Path(a.out) / "pareto.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
