@@ -38,6 +38,10 @@ def test_differences_standard_errors_and_front(tmp_path):
     assert two["largest_resolved_diff_pct"] == pytest.approx(100 * 1.0 / 1.9)   # F_wall moved the most
     assert one["pareto"] and two["pareto"]                 # fastest exact, and fastest of all
     assert not skin["pareto"] and not rows["dt 0.25 ms"]["pareto"]
+    # run times from a separate timing pass (`pareto time`) replace the sweeps' own
+    times = {"dt 0.25 ms": 80.0, "dt 1 ms": 20.0, "dt 2 ms": 10.0, "dt 1 ms, skin 4 mm": 30.0}
+    timed = {r["options"]: r for r in pareto.table(pareto.read_runs([tmp_path / "dt", tmp_path / "skin"]), times)}
+    assert timed["dt 2 ms"]["time_ratio"] == pytest.approx(0.125)
     pareto.write(list(rows.values()), tmp_path / "out", "test")
     assert (tmp_path / "out" / "pareto.png").stat().st_size > 1000
     assert "dt 2 ms" in (tmp_path / "out" / "pareto.md").read_text()

@@ -18,6 +18,14 @@ An option is on the Pareto front when no other is both faster and has a
 smaller largest resolved error.
 
     python -m ticeboom.pareto runs/pareto --out docs/results       # pareto.csv, pareto.md, pareto.png
+    python -m ticeboom.pareto time runs/pareto --sweep scenes/sweeps/pareto_dt.toml --out runs/pareto_time
+    python -m ticeboom.pareto runs/pareto --times runs/pareto_time --out docs/results
+
+Run times: the runs of the sweeps share the machine with whatever else runs
+(a sweep that ran beside other jobs looks slower), so `time` reruns every
+option set once (seed 1, the sweep's base scene and [set], one thread), in
+rounds that go through all options in turn, and keeps each option's
+fastest run; `--times` puts those into the table.
 """
 from __future__ import annotations
 
@@ -77,7 +85,34 @@ def _label(options: tuple) -> str:
     return ", ".join(parts)
 
 
-def table(runs: list[dict]) -> list[dict]:
+def time_options(runs: list[dict], sweep_file, out, rounds: int = 2) -> dict:
+    """Wall time [s] of one run (seed 1) per option set of `runs`, the
+    fastest of `rounds` rounds; each run in its own `ticeboom run` process."""
+    import json
+    import subprocess
+    from .sweep import load_sweep
+    sw = load_sweep(sweep_file)
+    base = {k: v for k, v in sw.fixed.items() if k != "numerics.check_dt"}
+    options = sorted({r["options"] for r in runs})
+    times: dict[str, float] = {}
+    for rnd in range(rounds):
+        for opts in options:
+            label = _label(opts)
+            folder = Path(out) / f"round{rnd}" / label.replace(", ", "_").replace(" ", "")
+            sets = {**base, **dict(opts), "seed": 1, "numerics.check_dt": False}
+            cmd = ["ticeboom", "run", str(sw.scene), "--out", str(folder), "--threads", "1", "--quiet",
+                   "--no-render", "--overwrite"]
+            for k, v in sets.items():
+                cmd += ["--set", f"{k}={json.dumps(v)}"]
+            subprocess.run(cmd, check=True, capture_output=True)
+            wall = json.loads((folder / "summary.json").read_text())["wall_time_s"]
+            times[label] = min(times.get(label, float("inf")), wall)
+            print(f"round {rnd + 1}/{rounds}  {label}: {wall:.1f} s", file=sys.stderr, flush=True)
+    (Path(out) / "times.json").write_text(json.dumps(times, indent=1))
+    return times
+
+
+def table(runs: list[dict], times: dict | None = None) -> list[dict]:
     """One row per option set: ensemble means, differences from the
     reference with standard errors, run time; Pareto flag."""
     groups: dict[tuple, list[dict]] = {}
@@ -92,7 +127,7 @@ def table(runs: list[dict]) -> list[dict]:
         for q, _ in QUANTITIES:
             v = np.array([r[q] for r in rs], float)
             s[q] = (v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan"))
-        s["wall"] = float(np.mean([r["wall_time_s"] for r in rs]))
+        s["wall"] = times[_label(key)] if times else float(np.mean([r["wall_time_s"] for r in rs]))
         s["energy"] = float(np.mean([r["energy_balance_error"] for r in rs]))
         s["held"] = sum(bool(r["boom_held"]) for r in rs)
         s["n"] = len(rs)
@@ -122,7 +157,8 @@ def table(runs: list[dict]) -> list[dict]:
     return rows
 
 
-def write(rows: list[dict], out: Path, command: str):
+def write(rows: list[dict], out: Path, command: str,
+          time_note: str = "mean wall time of one run of the sweeps on one thread."):
     out.mkdir(parents=True, exist_ok=True)
     cols = list(rows[0])
     with open(out / "pareto.csv", "w", newline="") as f:
@@ -135,7 +171,7 @@ def write(rows: list[dict], out: Path, command: str):
     lines = ["# Run time against error (issue 7)", "",
              f"Produced by `{command}`. Means over the seeds; differences from the dt = 0.25 ms reference "
              "ensemble, ± the standard error of the difference (a difference within about two of them is "
-             "not resolved by this many seeds). Run time: mean wall time of one run on one thread.", "",
+             "not resolved by this many seeds). Run time: " + time_note, "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["options"], str(r["seeds"]), r["boom_held"], f"{r['wall_time_s']:.0f}", f"{r['time_ratio']:.2f}"]
@@ -163,18 +199,37 @@ def write(rows: list[dict], out: Path, command: str):
     plt.close(fig)
 
 
+def _folders(paths) -> list[Path]:
+    folders = []
+    for f in map(Path, paths):
+        folders += [f] if (f / "sweep.csv").is_file() else sorted(d for d in f.iterdir() if (d / "sweep.csv").is_file())
+    return folders
+
+
 def main(argv=None) -> int:
+    import json
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["time"]:
+        p = argparse.ArgumentParser(prog="python -m ticeboom.pareto time")
+        p.add_argument("runs", nargs="+")
+        p.add_argument("--sweep", required=True, help="a sweep file of the runs: its base scene and [set]")
+        p.add_argument("--out", required=True)
+        p.add_argument("--rounds", type=int, default=2)
+        a = p.parse_args(argv[1:])
+        print(json.dumps(time_options(read_runs(_folders(a.runs)), a.sweep, a.out, a.rounds), indent=1))
+        return 0
     p = argparse.ArgumentParser(prog="python -m ticeboom.pareto", description=__doc__.split("\n\n")[0])
     p.add_argument("runs", help="a folder holding the sweep folders (runs/pareto), or sweep folders",
                    nargs="+")
+    p.add_argument("--times", default=None, help="a `time` folder (times.json): run times from there")
     p.add_argument("--out", default="docs/results")
     a = p.parse_args(argv)
-    folders = []
-    for f in a.runs:
-        f = Path(f)
-        folders += [f] if (f / "sweep.csv").is_file() else sorted(d for d in f.iterdir() if (d / "sweep.csv").is_file())
-    rows = table(read_runs(folders))
-    write(rows, Path(a.out), "python -m ticeboom.pareto " + " ".join(a.runs) + f" --out {a.out}")
+    times = json.loads((Path(a.times) / "times.json").read_text()) if a.times else None
+    rows = table(read_runs(_folders(a.runs)), times)
+    cmd = "python -m ticeboom.pareto " + " ".join(a.runs) + (f" --times {a.times}" if a.times else "") + f" --out {a.out}"
+    note = ("the fastest of two runs (seed 1, one thread) per option, the options in turn "
+            "(`python -m ticeboom.pareto time`)." if times else "mean wall time of one run of the sweeps on one thread.")
+    write(rows, Path(a.out), cmd, note)
     print((Path(a.out) / "pareto.md").read_text())
     return 0
 

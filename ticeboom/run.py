@@ -496,7 +496,7 @@ class FlumeRun:
     def _progress(self, t, t_max, floes):
         if not self.progress:
             return
-        el = time.perf_counter() - self.t_wall0
+        el = time.perf_counter() - self.t_start      # t_wall0 restarts at every checkpoint (wall-time bookkeeping)
         rate = (t - self.t_sim0) / el if el > 0 else 0.0
         eta = (t_max - t) / rate if rate > 0 else float("inf")
         sys.stderr.write(f"\r  phase {self.st.phase}  t = {t:7.1f} s  floes {floes:5d}  "
