@@ -94,3 +94,19 @@ def test_bad_reuse_distance_is_refused_naming_the_field(value):
     sb.add_floes([[0, 0, 0]], R1, R2)
     with pytest.raises(tb.SceneError, match="numerics.reuse_distance"):
         sb.build()
+
+
+def test_checkpoint_without_the_key_resumes_only_with_the_shortcut_off(tmp_path):
+    # a checkpoint written before numerics.reuse_distance existed ran without the
+    # shortcut: resuming it under the new default (10 um) would change the run
+    from ticeboom.checkpoint import read_checkpoint, write_checkpoint
+    from ticeboom.scenefile import Case, case_to_dict
+    old = case_to_dict(Case())
+    del old["numerics"]["reuse_distance"]
+    write_checkpoint(tmp_path / "c.h5", {"a": np.zeros(3)}, {}, old, 10, 0.01)
+    with pytest.raises(tb.SceneError, match="numerics.reuse_distance"):
+        read_checkpoint(tmp_path / "c.h5", case_to_dict(Case()))
+    now = case_to_dict(Case())
+    now["numerics"]["reuse_distance"] = 0.0                 # --set numerics.reuse_distance=0
+    arrays, host, step, t = read_checkpoint(tmp_path / "c.h5", now)
+    assert step == 10 and set(arrays) == {"a"}

@@ -51,15 +51,21 @@ def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case
         raise OutputError(f"could not write the checkpoint {path}: {e}; the previous checkpoint is kept") from None
 
 
+# Keys added after checkpoints were first written, with the behaviour a run
+# had before they existed where that is not their default.
+LEGACY = {("numerics", "reuse_distance"): 0.0}
+
+
 def _with_defaults(saved: dict) -> dict:
-    """A saved case with the keys added since it was written set to their
-    defaults (the behaviour the run had): a checkpoint stays valid when a
-    new key keeps its default."""
+    """A saved case with the keys added since it was written set to the
+    behaviour the run had (LEGACY, else the default): a checkpoint stays
+    valid when a new key keeps that behaviour."""
     from .scenefile import Case, case_to_dict
     full = json.loads(json.dumps(case_to_dict(Case()), sort_keys=True))
     for t, v in full.items():
         if isinstance(v, dict) and isinstance(saved.get(t), dict):
-            saved[t] = {**v, **saved[t]}
+            old = {k: LEGACY.get((t, k), d) for k, d in v.items()}
+            saved[t] = {**old, **saved[t]}
     return saved
 
 
