@@ -183,13 +183,13 @@ def write(rows: list[dict], out: Path, command: str,
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
     for r in rows:
         for (_, n), mk in zip(QUANTITIES[:3], "ovs"):
             ax.errorbar(r["time_ratio"], abs(r[n + "_diff_pct"]), yerr=r[n + "_se_pct"], fmt=mk, ms=5,
                         color="C0" if r["pareto"] else "0.6", alpha=0.8)
-        ax.annotate(r["options"], (r["time_ratio"], abs(r["F_boom_diff_pct"])), fontsize=6,
-                    xytext=(3, 3), textcoords="offset points")
+        ax.annotate(r["options"], (r["time_ratio"], abs(r["F_boom_diff_pct"])), fontsize=6, rotation=60,
+                    xytext=(2, 4), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("run time / reference (dt = 0.25 ms)")
     ax.set_ylabel("|difference of the ensemble mean| (%)\nF_boom (o), F_wall (v), total (s)")
