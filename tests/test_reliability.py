@@ -264,6 +264,20 @@ def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, 
     assert_same_run(ref, out)
 
 
+@pytest.mark.xdist_group("tiny_reference")
+def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_path):
+    """A run stopped by ContactOverflowError resumes with more pair slots:
+    the lists are padded, and the run is the uninterrupted one, bit for bit.
+    Fewer slots than the checkpoint's are refused."""
+    p, ref, _ = reference
+    out = tmp_path / "grow"
+    run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.2)
+    with pytest.raises(SceneError, match=r"changed since it was written: numerics\.max_neighbours"):
+        run_scene_file(p, out, {"numerics.max_neighbours": 24}, progress=False, render_final=False, resume=True)
+    run_scene_file(p, out, {"numerics.max_neighbours": 40}, progress=False, render_final=False, resume=True)
+    assert_same_run(ref, out)
+
+
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
     p, _, _ = reference

@@ -56,6 +56,21 @@ def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case
 LEGACY = {("numerics", "reuse_distance"): 0.0}
 
 
+# Capacities that a resume may raise (never lower): they size the pair lists
+# and change no result, so a run stopped by ContactOverflowError resumes with
+# --set numerics.max_neighbours=N.
+GROWABLE = {("numerics", "max_neighbours")}
+
+
+def _grown(saved: dict, now: dict) -> dict:
+    """`saved` with each GROWABLE key that `now` raises set to the new value."""
+    for t, k in GROWABLE:
+        old, new = saved.get(t, {}).get(k), now.get(t, {}).get(k)
+        if isinstance(old, int) and isinstance(new, int) and new > old:
+            saved[t][k] = new
+    return saved
+
+
 def _with_defaults(saved: dict) -> dict:
     """A saved case with the keys added since it was written set to the
     behaviour the run had (LEGACY, else the default): a checkpoint stays
@@ -87,7 +102,7 @@ def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray],
         raise SceneError("checkpoint", str(path),
                          f"a checkpoint of ticeboom {__version__} (it was written by {version})")
     now = json.loads(json.dumps(case_json, sort_keys=True))
-    saved = _with_defaults(saved)
+    saved = _grown(_with_defaults(saved), now)
     if saved != now:
         diff = sorted(f"{t}.{k}" for t in now if isinstance(now[t], dict)
                       for k in now[t] if saved.get(t, {}).get(k) != now[t][k])

@@ -4,7 +4,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import InstabilityError, TiceboomError
+from .errors import ContactOverflowError, InstabilityError, TiceboomError
 
 
 def _demo(args) -> int:
@@ -198,6 +198,12 @@ def main(argv=None) -> int:
         print(f"ticeboom: the run became unstable and was stopped: {e}\n"
               "ticeboom: the outputs up to the last good row and the last checkpoint are kept", file=sys.stderr)
         return 3
+    except ContactOverflowError as e:
+        print(f"ticeboom: error: {e}\n"
+              "ticeboom: the outputs up to the last good row and the last checkpoint are kept; the run resumes "
+              "from its checkpoint with --resume --set numerics.max_neighbours=N",
+              file=sys.stderr)
+        return 2
     except TiceboomError as e:
         print(f"ticeboom: error: {e}", file=sys.stderr)
         return 2

@@ -677,17 +677,30 @@ class Simulation:
         if set(arrays) != set(fields):
             raise SceneError("checkpoint", sorted(set(arrays) ^ set(fields))[:5],
                              "the fields of a simulation built from the same scene and ticeboom version")
+        grown = False
         for k, f in fields.items():
-            if tuple(arrays[k].shape) != tuple(f.to_numpy().shape):
-                raise SceneError(f"checkpoint.{k}", arrays[k].shape,
-                                 f"shape {f.to_numpy().shape}: a simulation built from the same scene")
+            a, shape = arrays[k], tuple(f.to_numpy().shape)
+            if a.shape != shape and self._slot_grown(a.shape, shape):
+                # numerics.max_neighbours raised on resume: slots beyond a body's
+                # pair count are unused, so the lists are kept and padded
+                arrays[k] = np.pad(a, [(0, b - c) for b, c in zip(shape, a.shape)])
+                grown = True
+            elif a.shape != shape:
+                raise SceneError(f"checkpoint.{k}", a.shape,
+                                 f"shape {shape}: a simulation built from the same scene")
         for k, f in fields.items():
             f.from_numpy(arrays[k])
         for k in self._HOST:
             setattr(self, k, host[k])
-        if missing_reuse:
+        if missing_reuse or (grown and self.contact_cache):
             self.reuse[None] = self.scene.numerics.reuse_distance
             self._reset_reuse()
+
+    def _slot_grown(self, old: tuple, new: tuple) -> bool:
+        """True if a field of shape `old` is a pair-slot field (bodies x slots
+        x ...) of a run with fewer slots per body than this one."""
+        return (len(old) == len(new) >= 2 and old[0] == new[0] == self.n and new[1] == self.max_pairs
+                and old[1] < new[1] and old[2:] == new[2:])
 
     # ---------------------------------------------------------------- read-back
     def state(self) -> dict[str, np.ndarray]:
