@@ -1,6 +1,7 @@
 """The resting-pair shortcut (Numerics.reuse_distance, issue 7): a disk-disk
-pair keeps its closest points, carried with both bodies, while neither core
-moved more than reuse_distance since they were computed."""
+pair keeps its closest points, carried with both bodies, while the pose of
+one body relative to the other has moved its core by less than
+reuse_distance since they were computed."""
 import numpy as np
 import pytest
 
@@ -21,9 +22,9 @@ def _drifting(reuse):
     return sb.build()
 
 
-def test_shortcut_changes_nothing_while_every_body_moves():
-    # every core moves more than reuse_distance each step: every pair is
-    # evaluated afresh, so the run is bit for bit the run without the shortcut
+def test_shortcut_changes_nothing_while_every_pair_moves():
+    # every pair's relative pose changes by more than reuse_distance each step:
+    # every pair is evaluated afresh, so the run is bit for bit the run without the shortcut
     runs = []
     for reuse in (0.0, REUSE):
         sim = _drifting(reuse)
@@ -34,10 +35,35 @@ def test_shortcut_changes_nothing_while_every_body_moves():
         st = sim.state()
         runs.append((st["x"].tobytes(), st["q"].tobytes(), st["v"].tobytes()))
         if reuse:
-            assert (sim.body_epoch.to_numpy() == 300).all()     # a new epoch every step
+            assert sim.reuse_counts()[1] == 0 < sim.reuse_counts()[0]     # nothing reused
             assert touched > 20                                     # the floes did collide
         sim.release()
     assert runs[0] == runs[1]
+
+
+def test_pairs_carried_together_keep_their_geometry():
+    # a tilted raft of floes touching rim to rim by 1 nm (forces of about
+    # 2e-6 N), drifting together at 0.3 m/s: each core moves 300 um a step,
+    # their relative poses hardly change, so the closest points are reused
+    from scipy.spatial.transform import Rotation
+    d = 2 * (R1 + R2) - 1e-9
+    rot = Rotation.from_rotvec(0.3 * np.array([1.0, 1.0, 0.0]) / np.sqrt(2))
+    x = rot.apply(np.array([[a * d, b * d, 0.0] for a in range(4) for b in range(4)]))
+    q = np.tile(np.roll(rot.as_quat(), 1), (len(x), 1))          # scalar first
+    sims = []
+    for reuse in (0.0, REUSE):
+        sb = builder(dt=1e-3, reuse_distance=reuse)
+        sb.add_floes(x, R1, R2, q=q, v=np.tile([0.3, 0.1, 0.0], (len(x), 1)))
+        sim = sb.build()
+        sim.advance(1, loads=False)
+        assert sim.contact_count() == 24                           # they touch (then drift apart)
+        sim.advance(200, loads=False)
+        sims.append(sim)
+    fresh, reused = sims[1].reuse_counts()
+    assert reused > 0.95 * (fresh + reused)
+    assert np.abs(sims[0].state()["x"] - sims[1].state()["x"]).max() < 1e-12
+    for sim in sims:
+        sim.release()
 
 
 def _row_against_a_wall(reuse):
@@ -56,18 +82,18 @@ def test_resting_row_with_the_shortcut_matches_within_its_bound():
     for reuse in (0.0, REUSE):
         sim = _row_against_a_wall(reuse)
         sim.advance(3000, loads=False)                 # slide into contact and settle
-        e0 = sim.body_epoch.to_numpy().copy()
+        c0 = np.array(sim.reuse_counts())
         loads = sim.advance(1000)
         c = sim.contacts()
         out[reuse] = dict(end=-loads[-100:, 1, 0].mean(), weight_x=0.4 * sim.scene.mass.sum(), x=sim.state()["x"], pairs=len(c["pair_i"]),
                           fn=np.sort(np.linalg.norm(c["pair_force"], axis=1)),
-                          epochs=sim.body_epoch.to_numpy() - e0, balance=sim.energy().balance_error)
+                          counts=np.array(sim.reuse_counts()) - c0, balance=sim.energy().balance_error)
         sim.release()
     off, on = out[0.0], out[REUSE]
     assert off["end"] == pytest.approx(off["weight_x"], rel=5e-3)   # the wall carries the row
     assert on["pairs"] == off["pairs"] == 7                       # seven rim contacts
-    assert on["epochs"].max() < 100                               # at rest: few new epochs in 1000 steps
-    # the shortcut over-estimates a gap by at most about (2 reuse)^2 / R1 = 6e-9 m;
+    assert on["counts"][1] > 0.9 * on["counts"].sum()             # at rest: nearly every evaluation reused
+    # the shortcut over-estimates a gap by at most about reuse^2 / R1 = 1.5e-9 m;
     # here (measured) 2e-16 m in positions, 1e-12 relative in the contact forces
     assert np.abs(on["x"] - off["x"]).max() < 1e-9
     assert on["end"] == pytest.approx(off["end"], rel=1e-9)

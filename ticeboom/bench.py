@@ -154,6 +154,12 @@ def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> di
     return res
 
 
+def _fraction(counts, counts0) -> float:
+    """Share of the narrow-phase evaluations taken from the shortcut."""
+    fresh, reused = counts[0] - counts0[0], counts[1] - counts0[1]
+    return reused / max(1, fresh + reused)
+
+
 def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, intervals: int, threads: int = 1) -> dict:
     """Per-stage kernel time of a real run continued from its checkpoint
     (RUN_DIR/checkpoint.h5, written by `ticeboom run` with these overrides):
@@ -182,7 +188,7 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
         fr.interval(sim.advance(fr.steps_per_row))            # warm-up interval (compile)
         ti.profiler.clear_kernel_profiler_info()
         adv = drv = 0.0
-        r0, e0 = sim.rebuild_count, sim.body_epoch.to_numpy().copy()
+        r0, (f0, u0) = sim.rebuild_count, sim.reuse_counts()
         for _ in range(intervals):
             t0 = time.perf_counter()
             loads = sim.advance(fr.steps_per_row)
@@ -199,7 +205,7 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
                    stages_ms_per_step={k: 1e3 * v / steps for k, v in st.items()},
                    python_ms_per_step=1e3 * max(0.0, adv - sum(st.values())) / steps,
                    rebuilds=sim.rebuild_count - r0, contacts=sim.contact_count(),
-                   new_epochs_per_body_step=float((sim.body_epoch.to_numpy() - e0)[act].mean() / steps),
+                   reused_fraction=_fraction(sim.reuse_counts(), (f0, u0)),
                    wall_force_N=last["wall_force"], boom_force_N=last["boom_force"],
                    barrier_force_N=last["barrier_force"], x_abs_sum_m=float(np.abs(sim.state()["x"][act]).sum()))
         sim.release()

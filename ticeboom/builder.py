@@ -46,12 +46,14 @@ class Numerics:
     check_stability: refuse dt above the stability limit at build (False only to stress-test the guards).
     reuse_distance: resting-pair shortcut [m] (0: off). A disk-disk pair
     that is not a face contact keeps the closest points of its last
-    narrow-phase evaluation, carried rigidly with both bodies, while
-    neither body's core has moved more than this (translation plus rim
-    chord of the rotation) from where it was then; the carried points are
+    narrow-phase evaluation, carried rigidly with both bodies, while the
+    pose of one body relative to the other has moved no core point by more
+    than this (offset change plus rim chord of the relative rotation, seen
+    from the first body's frame) since then; the carried points are
     feasible, so the gap is over-estimated by at most about
-    (2 reuse_distance)^2 / R1 (the distance is stationary at the closest
-    points). Floes at rest in a jam then skip the rim search.
+    reuse_distance^2 / R1 (the distance is stationary at the closest
+    points). Floes at rest in a jam, or a jam creeping as a block, then
+    skip the rim search.
     """
     dt: float = 1e-3
     skin: float = 4e-3

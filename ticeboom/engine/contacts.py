@@ -110,13 +110,35 @@ def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f
 
 
 @ti.func
+def relative_pose(s: ti.template(), i, j, xi, xj):
+    """Pose of body j relative to body i: the offset of its centre in i's
+    frame [m] and the relative quaternion q_i^-1 (x) q_j."""
+    qi = s.body_q[i]
+    return quat.rotate_inv(qi, xj - xi), quat.mul(ti.math.vec4(qi[0], -qi[1], -qi[2], -qi[3]), s.body_q[j])
+
+
+@ti.func
+def pose_drift(rel, qr, rel0, qr0, R1j):
+    """Largest displacement of a core point of j, seen from i's frame, between
+    relative poses (rel0, qr0) and (rel, qr) [m]: the offset change plus the
+    chord 2 R1j sin(theta/2) of the relative rotation (|qr . qr0| = cos(theta/2))."""
+    c = ti.min(ti.abs(qr.dot(qr0)), 1.0)
+    return (rel - rel0).norm() + 2.0 * R1j * ti.sqrt(ti.max(0.0, 1.0 - c * c))
+
+
+@ti.func
 def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
     """geo.body_body for slot k of body i (partner j), or, with the
     resting-pair shortcut (Numerics.reuse_distance), the slot's closest points
-    of an earlier step carried rigidly with both bodies: used while both
-    bodies are in the epochs they were computed in and the pair is not a
-    face contact (the lens geometry is recomputed every step; a contact that
-    turned into a face contact is evaluated afresh)."""
+    of an earlier step carried rigidly with both bodies. They are used while
+    the pose of j relative to i has moved every core point of j by less than
+    reuse_distance (seen from i's frame) since they were computed, neither
+    body was moved by the host since, and the pair is not a face contact (the
+    lens geometry is recomputed every step; a contact that turned into a face
+    contact is evaluated afresh). The geometry of two cores depends only on
+    their relative pose, so a pair carried along together (a jam creeping as
+    a block) keeps its closest points however far it moves.
+    Returns the geometry and 1 if it was computed afresh."""
     kj = s.body_kind[j]
     R1j = s.body_R1[j]
     pa = xi
@@ -128,8 +150,12 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
     sn = 0.0
     gap_c = 0.0
     fresh = 1
+    rel = xj - xi
+    qr = ti.math.vec4(1.0, 0.0, 0.0, 0.0)
     if ti.static(s.contact_cache):
-        if s.pair_epa[i, k] == s.body_epoch[i] and s.pair_epb[i, k] == s.body_epoch[j]:
+        rel, qr = relative_pose(s, i, j, xi, xj)
+        if (s.pair_epa[i, k] == s.body_epoch[i] and s.pair_epb[i, k] == s.body_epoch[j]
+                and pose_drift(rel, qr, s.pair_rel[i, k], s.pair_qr[i, k], R1j) <= s.reuse[None]):
             pa = xi + quat.rotate(s.body_q[i], s.pair_pa[i, k])
             pb = xj + quat.rotate(s.body_q[j], s.pair_pb[i, k])
             face, pc, sn, gap_c = geo.face_lens(xi, ni, R1i, xj, nj, R1j, pa, tol)
@@ -145,9 +171,11 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
             if face == 0 and ki == BodyKind.DISK and kj == BodyKind.DISK:
                 s.pair_pa[i, k] = quat.rotate_inv(s.body_q[i], pa - xi)
                 s.pair_pb[i, k] = quat.rotate_inv(s.body_q[j], pb - xj)
+                s.pair_rel[i, k] = rel
+                s.pair_qr[i, k] = qr
                 s.pair_epa[i, k] = s.body_epoch[i]
                 s.pair_epb[i, k] = s.body_epoch[j]
-    return pa, pb, ea, eb, face, pc, sn, gap_c
+    return pa, pb, ea, eb, face, pc, sn, gap_c, fresh
 
 
 @ti.func
@@ -167,6 +195,8 @@ def body_contacts(s: ti.template(), i, rec, parity):
     mi = s.body_material[i]
     e_damp = 0.0
     e_slip = 0.0
+    n_fresh = 0
+    n_reused = 0
     for k in range(s.pair_count[i]):
         j = s.pair_j[i, k]
         xj = s.body_x[j]
@@ -181,7 +211,9 @@ def body_contacts(s: ti.template(), i, rec, parity):
             nj = quat.rotate(s.body_q[j], EZ)
             vj, wj = predicted_motion(s, j)
             mj = s.body_material[j]
-            pa, pb, ea, eb, face, pc, sn, gap_c = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
+            pa, pb, ea, eb, face, pc, sn, gap_c, fresh = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
+            n_fresh += fresh
+            n_reused += 1 - fresh
             n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(),
                                          face, pc, sn, gap_c, tau)
             guard_overlap(s, i, delta, R2i + s.body_R2[j])
@@ -197,6 +229,9 @@ def body_contacts(s: ti.template(), i, rec, parity):
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt
         e_slip += slip
+    if ti.static(s.contact_cache):
+        s.reuse_count[i, 0] += n_fresh
+        s.reuse_count[i, 1] += n_reused
     fs = vec3(0.0)
     ts = vec3(0.0)
     zero = vec3(0.0)

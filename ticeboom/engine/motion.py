@@ -97,13 +97,6 @@ def move_body(s: ti.template(), i):
     # surface displacement since the last build: translation + rim chord of the rotation
     if not (core_displacement(s, i, s.body_x_ref[i], s.body_q_ref[i]) <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)
-    if ti.static(s.contact_cache):
-        # resting pairs: a new epoch (its pairs' closest points are recomputed)
-        # once the core moved reuse_distance from where the epoch started
-        if not (core_displacement(s, i, s.cache_x[i], s.cache_q[i]) <= s.reuse[None]):
-            s.body_epoch[i] += 1
-            s.cache_x[i] = s.body_x[i]
-            s.cache_q[i] = s.body_q[i]
     if not (v.norm() <= s.max_speed[None]):
         ti.atomic_or(s.status[None], 2)
         ti.atomic_max(s.bad_body[None], i)

@@ -66,6 +66,8 @@ def save_old_lists(s: ti.template(), i):
         if ti.static(s.contact_cache):
             s.old_pa[i, k] = s.pair_pa[i, k]
             s.old_pb[i, k] = s.pair_pb[i, k]
+            s.old_rel[i, k] = s.pair_rel[i, k]
+            s.old_qr[i, k] = s.pair_qr[i, k]
             s.old_epa[i, k] = s.pair_epa[i, k]
             s.old_epb[i, k] = s.pair_epb[i, k]
     s.old_scount[i] = s.spair_count[i]
@@ -134,6 +136,8 @@ def build_lists(s: ti.template(), i, skin):
             if found:
                 s.pair_pa[i, k] = s.old_pa[i, o]
                 s.pair_pb[i, k] = s.old_pb[i, o]
+                s.pair_rel[i, k] = s.old_rel[i, o]
+                s.pair_qr[i, k] = s.old_qr[i, o]
                 s.pair_epa[i, k] = s.old_epa[i, o]
                 s.pair_epb[i, k] = s.old_epb[i, o]
         r = ti.atomic_add(s.rev_count[j], 1)

@@ -259,16 +259,19 @@ class Simulation:
         self.old_count = ti.field(i32, shape=n)
         self.old_j = ti.field(i32, shape=(n, M))
         self.old_ft = V3((n, M))
-        # resting-pair shortcut (Numerics.reuse_distance): per body the pose its
-        # epoch started at; per slot the closest points in the two body frames
-        # and the epochs they were computed in (-1: none)
+        # resting-pair shortcut (Numerics.reuse_distance): per slot the closest
+        # points in the two body frames, the pose of j relative to i they were
+        # computed at (offset in i's frame, relative quaternion) and the epochs
+        # of the two bodies then (-1: none; a body's epoch changes when the
+        # host moves it); per body the count of fresh and reused evaluations
         C = (n, M) if self.contact_cache else (1, 1)
-        self.cache_x = V3(n)
-        self.cache_q = ti.Vector.field(4, f64, shape=n)
         self.body_epoch = ti.field(i32, shape=n)
         self.pair_pa, self.pair_pb, self.old_pa, self.old_pb = V3(C), V3(C), V3(C), V3(C)
+        self.pair_rel, self.old_rel = V3(C), V3(C)
+        self.pair_qr, self.old_qr = ti.Vector.field(4, f64, shape=C), ti.Vector.field(4, f64, shape=C)
         self.pair_epa, self.pair_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
         self.old_epa, self.old_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
+        self.reuse_count = ti.field(i64, shape=(n if self.contact_cache else 1, 2))
         self.reuse = ti.field(f64, shape=())
         # static segment slots and plane slots
         self.spair_count = ti.field(i32, shape=n)
@@ -406,14 +409,14 @@ class Simulation:
         self.reuse[None] = num.reuse_distance
         self._reset_reuse()
 
-    _REUSE_FIELDS = ("cache_x", "cache_q", "body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb",
-                     "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse")
+    _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
+                     "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
+    _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
-        self.cache_x.copy_from(self.body_x)
-        self.cache_q.copy_from(self.body_q)
         self.body_epoch.fill(0)
+        self.reuse_count.fill(0)
         for f in (self.pair_epa, self.pair_epb, self.old_epa, self.old_epb):
             f.fill(-1)
 
@@ -572,10 +575,6 @@ class Simulation:
 
     def _new_epoch(self, idx):
         """Bodies idx were moved by the host: none of their pair geometry is reused."""
-        for f, src in ((self.cache_x, self.body_x), (self.cache_q, self.body_q)):
-            a, b = f.to_numpy(), src.to_numpy()
-            a[idx] = b[idx]
-            f.from_numpy(a)
         e = self.body_epoch.to_numpy()
         e[idx] += 1
         self.body_epoch.from_numpy(e)
@@ -670,6 +669,7 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
+        arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS}
         missing = set(fields) - set(arrays)
         missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
         if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh
@@ -749,6 +749,15 @@ class Simulation:
 
     def static_names(self) -> list[str]:
         return list(self.scene.static_names)
+
+    def reuse_counts(self) -> tuple[int, int]:
+        """(fresh, reused): body-body narrow-phase evaluations since the
+        shortcut was last reset, computed afresh and taken from the resting-pair
+        shortcut (both 0 when it is off)."""
+        if not self.contact_cache:
+            return 0, 0
+        c = self.reuse_count.to_numpy().sum(axis=0)
+        return int(c[0]), int(c[1])
 
     def contact_count(self) -> int:
         """Number of touching body-body pairs."""
