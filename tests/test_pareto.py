@@ -1,5 +1,6 @@
 """The run-time-against-error table (ticeboom.pareto) on made-up sweep folders."""
 import csv
+import json
 
 import pytest
 
@@ -15,9 +16,15 @@ def _sweep(folder, param, rows):
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for value, seed, fb, fw, wall in rows:
-            w.writerow(dict(run_id=f"{param}={value}_seed={seed}", **{param: value}, seed=seed, status="done",
+            run_id = f"{param}={value}_seed={seed}"
+            w.writerow(dict(run_id=run_id, **{param: value}, seed=seed, status="done",
                             boom_force_N=fb, wall_force_N=fw, H2_m=0.013, length_m=4.0, boom_held=True,
                             wall_time_s=wall, energy_balance_error=1e-3))
+            # the case the sweep recorded; reuse_distance left out as in runs made before it existed
+            num = {"dt": 1e-3, "skin": 0.012, "rotation": "walton_braun", "max_neighbours": 32,
+                   param.split(".")[1]: value}
+            (folder / run_id).mkdir()
+            (folder / run_id / "sweep_case.json").write_text(json.dumps({"scene": "s.toml", "case": {"numerics": num}}))
 
 
 def test_differences_standard_errors_and_front(tmp_path):
@@ -49,7 +56,7 @@ def test_differences_standard_errors_and_front(tmp_path):
 
 def test_missing_reference_is_a_clear_error(tmp_path):
     _sweep(tmp_path / "dt", "numerics.dt", [(1e-3, 1, 4.0, 2.0, 25.0)])
-    with pytest.raises(tb.SceneError, match="0.25 ms"):
+    with pytest.raises(tb.SceneError, match="0 option sets at dt = 0.25 ms"):
         pareto.table(pareto.read_runs([tmp_path / "dt"]))
     with pytest.raises(tb.SceneError, match="sweep.csv"):
         pareto.read_runs([tmp_path / "nothing"])

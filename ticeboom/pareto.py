@@ -8,8 +8,8 @@ reference ensemble (dt = 0.25 ms), given with its standard error; a
 difference smaller than about two standard errors is not resolved by that
 many seeds.
 
-For each option (the sweep's varied keys; the other numerics at their
-defaults) and each quantity users read, F_boom, F_wall, F_boom + F_wall, H2
+For each option set (dt, skin, rotation scheme and reuse distance, as each
+run was made: read from the case its sweep recorded) and each quantity users read, F_boom, F_wall, F_boom + F_wall, H2
 and the cover length, the table gives the mean, the difference from the
 reference in per cent and its standard error; plus the mean energy balance
 error and the run time (mean wall time and its ratio to the reference; the
@@ -41,9 +41,8 @@ from .errors import SceneError
 
 QUANTITIES = [("boom_force_N", "F_boom"), ("wall_force_N", "F_wall"), ("total_force_N", "F_boom+F_wall"),
               ("H2_m", "H2"), ("length_m", "length")]
-DEFAULTS = {"numerics.dt": 1e-3, "numerics.skin": 0.012, "numerics.rotation": "walton_braun",
-            "numerics.reuse_distance": 0.0}
-REFERENCE = {**DEFAULTS, "numerics.dt": 2.5e-4}
+OPTIONS = ("dt", "skin", "rotation", "reuse_distance")      # the numerics an option set is made of
+REFERENCE_DT = 2.5e-4                                           # s: the reference runs (pareto_dt.toml)
 
 
 def _value(text: str):
@@ -51,6 +50,22 @@ def _value(text: str):
         return float(text)
     except ValueError:
         return text
+
+
+def _options(run_dir: Path) -> tuple:
+    """The numerical options a run was made with, from the case its sweep
+    recorded (sweep_case.json). A key added after the run was made takes the
+    behaviour runs had before it existed (checkpoint.LEGACY), else its default."""
+    import json
+    from .checkpoint import LEGACY
+    from .scenefile import NumericsTable
+    path = run_dir / "sweep_case.json"
+    try:
+        num = json.loads(path.read_text())["case"]["numerics"]
+    except (OSError, ValueError, KeyError):
+        raise SceneError("sweep run", str(run_dir), "a run folder of `ticeboom sweep` with sweep_case.json") from None
+    return tuple(sorted((f"numerics.{k}", num.get(k, LEGACY.get(("numerics", k), getattr(NumericsTable(), k))))
+                        for k in OPTIONS))
 
 
 def read_runs(folders) -> list[dict]:
@@ -64,23 +79,31 @@ def read_runs(folders) -> list[dict]:
             for row in csv.DictReader(f):
                 if not (row["status"] == "done" or row["status"].startswith("retried")):
                     continue
-                opts = dict(DEFAULTS)
-                opts.update({k: _value(v) for k, v in row.items() if k in DEFAULTS})
                 r = {k: _value(v) for k, v in row.items()}
                 r["total_force_N"] = r["boom_force_N"] + r["wall_force_N"]
-                r["options"] = tuple(sorted(opts.items()))
+                r["options"] = _options(Path(folder) / row["run_id"])
                 runs.append(r)
     return runs
 
 
-def _label(options: tuple) -> str:
-    d = dict(options)
+def reference(runs: list[dict]) -> tuple:
+    """The option set of the reference runs: the one at dt = REFERENCE_DT."""
+    refs = sorted({r["options"] for r in runs if dict(r["options"])["numerics.dt"] == REFERENCE_DT})
+    if len(refs) != 1:
+        raise SceneError("runs", f"{len(refs)} option sets at dt = 0.25 ms",
+                         "exactly one: the reference runs (pareto_dt.toml)")
+    return refs[0]
+
+
+def _label(options: tuple, ref: tuple) -> str:
+    """dt, then the options that differ from the reference's."""
+    d, base = dict(options), dict(ref)
     parts = [f"dt {d['numerics.dt'] * 1e3:g} ms"]
-    if d["numerics.skin"] != DEFAULTS["numerics.skin"]:
+    if d["numerics.skin"] != base["numerics.skin"]:
         parts.append(f"skin {d['numerics.skin'] * 1e3:g} mm")
-    if d["numerics.rotation"] != DEFAULTS["numerics.rotation"]:
+    if d["numerics.rotation"] != base["numerics.rotation"]:
         parts.append(str(d["numerics.rotation"]))
-    if d["numerics.reuse_distance"]:
+    if d["numerics.reuse_distance"] != base["numerics.reuse_distance"]:
         parts.append(f"reuse {d['numerics.reuse_distance'] * 1e6:g} um")
     return ", ".join(parts)
 
@@ -94,10 +117,11 @@ def time_options(runs: list[dict], sweep_file, out, rounds: int = 2) -> dict:
     sw = load_sweep(sweep_file)
     base = {k: v for k, v in sw.fixed.items() if k != "numerics.check_dt"}
     options = sorted({r["options"] for r in runs})
+    ref = reference(runs)
     times: dict[str, float] = {}
     for rnd in range(rounds):
         for opts in options:
-            label = _label(opts)
+            label = _label(opts, ref)
             folder = Path(out) / f"round{rnd}" / label.replace(", ", "_").replace(" ", "")
             sets = {**base, **dict(opts), "seed": 1, "numerics.check_dt": False}
             cmd = ["ticeboom", "run", str(sw.scene), "--out", str(folder), "--threads", "1", "--quiet",
@@ -118,16 +142,14 @@ def table(runs: list[dict], times: dict | None = None) -> list[dict]:
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         groups.setdefault(r["options"], []).append(r)
-    ref_key = tuple(sorted(REFERENCE.items()))
-    if ref_key not in groups:
-        raise SceneError("runs", "no reference", "runs at dt = 0.25 ms with default options (pareto_dt.toml)")
+    ref_key = reference(runs)
     stats = {}
     for key, rs in groups.items():
         s = {}
         for q, _ in QUANTITIES:
             v = np.array([r[q] for r in rs], float)
             s[q] = (v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan"))
-        s["wall"] = times[_label(key)] if times else float(np.mean([r["wall_time_s"] for r in rs]))
+        s["wall"] = times[_label(key, ref_key)] if times else float(np.mean([r["wall_time_s"] for r in rs]))
         s["energy"] = float(np.mean([r["energy_balance_error"] for r in rs]))
         s["held"] = sum(bool(r["boom_held"]) for r in rs)
         s["n"] = len(rs)
@@ -135,7 +157,7 @@ def table(runs: list[dict], times: dict | None = None) -> list[dict]:
     ref = stats[ref_key]
     rows = []
     for key, s in sorted(stats.items(), key=lambda kv: -kv[1]["wall"]):
-        row = dict(options=_label(key), seeds=s["n"], boom_held=f"{s['held']}/{s['n']}",
+        row = dict(options=_label(key, ref_key), seeds=s["n"], boom_held=f"{s['held']}/{s['n']}",
                    wall_time_s=s["wall"], time_ratio=s["wall"] / ref["wall"], energy_balance_error=s["energy"])
         worst = 0.0
         for q, name in QUANTITIES:
