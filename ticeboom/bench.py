@@ -76,7 +76,7 @@ def _profile_init(threads: int):
     import taichi as ti
     from . import runtime
     ti.init(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, log_level=ti.WARN, fast_math=False,
-            cpu_max_num_threads=int(threads), kernel_profiler=True)
+            cpu_max_num_threads=int(threads), kernel_profiler=True, **runtime.compile_options())
     runtime._state["arch"] = "x64"
     return ti
 

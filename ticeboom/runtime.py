@@ -1,12 +1,23 @@
 """Taichi initialisation: called once per process, by the CLI or a test fixture."""
 from __future__ import annotations
 
+import os
+
 import taichi as ti
 
 from .errors import SceneError
 
 _ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gpu": "gpu"}
 _state = {"arch": None}
+
+
+def compile_options() -> dict:
+    """Taichi compile options: Taichi's advanced IR optimisation is off
+    unless TICEBOOM_ADVANCED_OPT=1. Measured on the CPU backend: the step
+    kernel compiles about 3 x faster without it and runs as fast (LLVM does
+    the optimisation that matters), with the same results
+    (docs/performance.md, "Compile time")."""
+    return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "0") == "1")
 
 
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
@@ -19,7 +30,8 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
         return _state["arch"]
     kw = dict(arch=getattr(ti, _ARCHS[arch]), default_fp=ti.f64, default_ip=ti.i32,
               random_seed=seed, debug=debug, log_level=ti.WARN,
-              fast_math=False)   # IEEE arithmetic: reproducible, no reassociation
+              fast_math=False,   # IEEE arithmetic: reproducible, no reassociation
+              **compile_options())
     if threads:
         kw["cpu_max_num_threads"] = int(threads)
     ti.init(**kw)
