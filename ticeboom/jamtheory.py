@@ -227,11 +227,14 @@ def table5_main(args) -> int:
     from .paper_data import TABLE5
     runs = Path(args.runs)
     rows = [dict(r, source="paper", seed="") for r in TABLE5]
+    failed = []                                  # finished runs whose boom failed: no equilibrium
     for d in sorted(runs.glob("crrel_*/seed*")):
         if not (d / "summary.json").is_file():
             continue
         summ = json.loads((d / "summary.json").read_text())
         if not summ.get("boom_held"):
+            if summ.get("stop_reason") == "boom failed":
+                failed.append(f"{d.parent.name} seed {summ['seed']}")
             continue
         j = analyze_run(d)
         q = int(d.parent.name.rsplit("_q", 1)[1]) / 1000
@@ -255,6 +258,9 @@ def table5_main(args) -> int:
     for r in rows:
         lines.append(f"| {r['discharge']:.3f} | {r['walls']} | {r['source']} | {r['seed']} | {r['K1']:.3f} | {r['mu']:.3f} | "
                      f"{r['mu1']:.3f} | {r['f_max']:.2f} | {r['x_max']:.2f} |")
+    if failed:
+        lines += ["", "Not analysed, because the boom failed (ice passed it, so the jam never came to rest): "
+                  + ", ".join(failed) + "."]
     (out / "table5.md").write_text("\n".join(lines) + "\n")
     print((out / "table5.md").read_text())
     return 0

@@ -97,14 +97,19 @@ def write_table(rows: list[dict], out: Path, command: str):
              "| Q (m^3/s) | walls | source | Cd1 | Cd2 | Vw1 | Vw2 | F_boom | F_wall | H1 (mm) | H2 (mm) | length (m) | "
              "held | runs | start | dt (s) | wall time (min) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    failed_any = False
     for r in rows:
         ref = table4_row(r["discharge"], r["walls"], "paper_simulation") if r["source"] == "ticeboom" else None
+        failed = str(r.get("boom_held", "")).startswith("0/")      # no replicate held: no equilibrium
+        failed_any |= failed
 
-        def cell(k, scale=1.0, fmt="{:.1f}", r=r, ref=ref):
+        def cell(k, scale=1.0, fmt="{:.1f}", r=r, ref=ref, failed=failed):
             v = r.get(k)
             if v is None or (isinstance(v, float) and not np.isfinite(v)):
                 return "—"
             s = fmt.format(v * scale)
+            if failed and k != "H1":
+                return f"[{s}]"
             if ref is not None and ref.get(k):
                 s += f" ({100 * (v - ref[k]) / ref[k]:+.0f} %)"
             return s
@@ -114,6 +119,9 @@ def write_table(rows: list[dict], out: Path, command: str):
             cell("H2", 1e3, "{:.0f}"), cell("length"), str(r.get("boom_held", "")),
             str(r.get("replicates", "")), str(r.get("start", "")), str(r.get("dt", "")),
             f"{r['wall_time_s'] / 60:.0f}" if "wall_time_s" in r else ""]) + " |")
+    if failed_any:
+        lines += ["", "[ ]: the boom failed in every run of the case (ice passed it): the values are those of "
+                  "the last seconds before the run stopped, not an equilibrium, and are not compared."]
     (out / "table4.md").write_text("\n".join(lines) + "\n")
 
 
