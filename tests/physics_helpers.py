@@ -44,3 +44,34 @@ def clamped_spring_dashpot(m_eff, kn, eta, v0=0.1):
     end.terminal, end.direction = True, -1
     sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], events=end, rtol=1e-11, atol=1e-14, max_step=1e-5)
     return -sol.y_events[0][0][1] / v0, sol.t_events[0][0]
+
+
+# A 4 m flume, 0.6 m wide, two logs, a few dozen floes: the scene of the
+# reliability and sweep tests (each changes a few keys).
+TINY_FLUME = {
+    "name": "tiny", "seed": 3,
+    "channel": {"length": 4.0, "width": 0.6, "boom_x": 3.3, "barrier_upstream": 0.8, "cover_upstream": 2.6},
+    "water": {"cd1": 0.03, "vw1": 0.14, "cd2": 0.05, "vw2": 0.15},
+    "ice": {"max_floes": 120},
+    "boom": {"segments": 2, "sag": 0.2},
+    "feed": {"start": "prefill"},
+    "run": {"phase1_max": 3.0, "phase2_max": 3.0, "rest_speed": 0.003, "rest_hold": 0.5, "average": 0.5,
+            "settle": 0.3},
+    "numerics": {"skin": 0.008},
+    "output": {"snapshot_interval": 1.0, "probes": 50, "checkpoint_interval": 1.0},
+}
+
+
+def tiny_flume_toml(**changes) -> str:
+    """TINY_FLUME as scene-file text, with changes {"table.key": value} or {"key": value}."""
+    import json
+    d = {k: dict(v) if isinstance(v, dict) else v for k, v in TINY_FLUME.items()}
+    for key, value in changes.items():
+        table, _, name = key.rpartition(".")
+        (d.setdefault(table, {}) if table else d)[name] = value
+    lines = [f"{k} = {json.dumps(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for table, values in d.items():
+        if isinstance(values, dict):
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"

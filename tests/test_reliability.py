@@ -22,42 +22,10 @@ from ticeboom.flume import build_flume
 from ticeboom.run import run_case, run_scene_file
 from ticeboom.scenefile import TABLES, _types, case_from_dict
 
+from physics_helpers import tiny_flume_toml
+
 # A 4 m flume, 0.6 m wide, two logs: a few dozen floes, about 6,000 steps.
-TINY = """
-name = "tiny"
-seed = 3
-[channel]
-length = 4.0
-width = 0.6
-boom_x = 3.3
-barrier_upstream = 0.8
-cover_upstream = 2.6
-[water]
-cd1 = 0.03
-vw1 = 0.14
-cd2 = 0.05
-vw2 = 0.15
-[ice]
-max_floes = 120
-[boom]
-segments = 2
-sag = 0.2
-[feed]
-start = "prefill"
-[run]
-phase1_max = 3.0
-phase2_max = 3.0
-rest_speed = 0.003
-rest_hold = 0.5
-average = 0.5
-settle = 0.3
-[numerics]
-skin = 0.008
-[output]
-snapshot_interval = 1.0
-probes = 50
-checkpoint_interval = 1.0
-"""
+TINY = tiny_flume_toml()
 
 
 def scene(tmp_path, text=TINY, name="tiny.toml") -> Path:
@@ -103,6 +71,8 @@ BAD = [  # (replace, by, the field named in the message)
     ("length = 4.0", "lenght = 4.0", "channel.lenght"),                    # unknown key
     ("width = 0.6", 'width = "wide"', "channel.width"),                     # wrong type
     ("width = 0.6", "width = -0.6", "channel.width"),                       # negative size
+    ("width = 0.6", 'width = 0.6\nwalls = "rough"\ncylinder_spacing = 1e-110',
+     "channel.cylinder_spacing"),                                          # overlapping cylinders
     ("[channel]", '[channel]\nwalls = "bumpy"', "channel.walls"),           # not a choice
     ("cd2 = 0.05", "cd2 = -0.05", "water.cd2"),
     ("max_floes = 120", "max_floes = 12.5", "ice.max_floes"),              # float for an integer

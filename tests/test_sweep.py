@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 import ticeboom.sweep
+from physics_helpers import tiny_flume_toml
 from ticeboom.cli import main
 from ticeboom.errors import SceneError
 from ticeboom.sweep import (
@@ -35,44 +36,10 @@ from ticeboom.sweep import (
 
 REPO = Path(__file__).resolve().parents[1]
 
-# a 4 m flume, 0.6 m wide, two logs, ~40 floes; 1.4 s of simulated time at dt = 2 ms
-TINY = """
-name = "tiny"
-seed = 1
-[channel]
-length = 4.0
-width = 0.6
-boom_x = 3.3
-barrier_upstream = 0.8
-cover_upstream = 2.6
-walls = "rough"
-[water]
-cd1 = 0.03
-vw1 = 0.14
-cd2 = 0.05
-vw2 = 0.15
-[ice]
-max_floes = 120
-[boom]
-segments = 2
-sag = 0.2
-[feed]
-start = "prefill"
-[run]
-phase1_max = 0.6
-phase2_max = 0.6
-rest_speed = 0.003
-rest_hold = 0.3
-average = 0.3
-settle = 0.2
-[numerics]
-dt = 0.002
-skin = 0.008
-[output]
-snapshot_interval = 1.0
-probes = 50
-checkpoint_interval = 0.5
-"""
+# the tiny flume with rough walls, ~40 floes; 1.4 s of simulated time at dt = 2 ms
+TINY = tiny_flume_toml(**{"seed": 1, "channel.walls": "rough", "run.phase1_max": 0.6, "run.phase2_max": 0.6,
+                          "run.rest_hold": 0.3, "run.average": 0.3, "run.settle": 0.2, "numerics.dt": 0.002,
+                          "output.checkpoint_interval": 0.5})
 
 SWEEP = """
 scene = "tiny.toml"

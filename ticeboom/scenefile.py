@@ -265,6 +265,9 @@ def _check_case(c: Case, source):
     if not c.feed.x < c.cover_target_x < c.barrier_x:
         raise SceneError("channel.cover_upstream", ch.cover_upstream,
                          f"feed.x < boom_x - cover_upstream < the barrier at {c.barrier_x:.3g} m", source)
+    if ch.walls == "rough" and ch.cylinder_spacing <= ch.cylinder_diameter:
+        raise SceneError("channel.cylinder_spacing", ch.cylinder_spacing,
+                         f"> channel.cylinder_diameter = {ch.cylinder_diameter} (cylinders must not overlap)", source)
     if not c.ice.thickness < c.ice.diameter:
         raise SceneError("ice.thickness", c.ice.thickness, f"< ice.diameter = {c.ice.diameter}", source)
     if not c.ice.thickness < ch.depth:
