@@ -2,7 +2,12 @@ import os
 
 import pytest
 
-import ticeboom
+# Taichi's advanced IR optimisation off: the suite's many short runs compile
+# 5-10 x faster, with the same results (ticeboom.runtime.compile_options).
+# Set before Taichi starts; subprocesses of the tests inherit it.
+os.environ.setdefault("TICEBOOM_ADVANCED_OPT", "0")
+
+import ticeboom  # noqa: E402
 
 
 @pytest.fixture(scope="session", autouse=True)

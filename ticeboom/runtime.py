@@ -12,12 +12,13 @@ _state = {"arch": None}
 
 
 def compile_options() -> dict:
-    """Taichi compile options: Taichi's advanced IR optimisation is off
-    unless TICEBOOM_ADVANCED_OPT=1. Measured on the CPU backend: the step
-    kernel compiles about 3 x faster without it and runs as fast (LLVM does
-    the optimisation that matters), with the same results
-    (docs/performance.md, "Compile time")."""
-    return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "0") == "1")
+    """Taichi compile options: TICEBOOM_ADVANCED_OPT=0 turns off Taichi's
+    advanced IR optimisation (on by default). Measured on the CPU backend:
+    without it a flume's kernels compile in 6 s instead of 60 s, with the
+    same results bit for bit, and run up to about 10 % slower; the test
+    suite, which builds dozens of layouts for short runs, turns it off
+    (tests/conftest.py). docs/performance.md, "Compile time"."""
+    return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "1") != "0")
 
 
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:

@@ -120,7 +120,7 @@ class NumericsTable:
     energy_tolerance: float = 0.05        # the run stops if the energy balance error exceeds this [-]
     check_dt: bool = True                 # refuse dt above the stability limit (false: stress tests only)
     rotation: str = "walton_braun"        # rotational integrator: the paper's, or "exponential"
-    reuse_distance: float = 1e-5          # m: resting-pair shortcut (builder.Numerics; 0: off); docs/performance.md
+    reuse_distance: float = 2e-5          # m: resting-pair shortcut (relative pose) (builder.Numerics; 0: off); docs/performance.md
 
 
 @dataclass(frozen=True)
