@@ -677,14 +677,13 @@ class Simulation:
         if set(arrays) != set(fields):
             raise SceneError("checkpoint", sorted(set(arrays) ^ set(fields))[:5],
                              "the fields of a simulation built from the same scene and ticeboom version")
-        grown = False
         for k, f in fields.items():
             a, shape = arrays[k], tuple(f.to_numpy().shape)
             if a.shape != shape and self._slot_grown(a.shape, shape):
                 # numerics.max_neighbours raised on resume: slots beyond a body's
-                # pair count are unused, so the lists are kept and padded
+                # pair count are unused (the next rebuild fills them), so the
+                # lists, their history and their shortcut data are kept and padded
                 arrays[k] = np.pad(a, [(0, b - c) for b, c in zip(shape, a.shape)])
-                grown = True
             elif a.shape != shape:
                 raise SceneError(f"checkpoint.{k}", a.shape,
                                  f"shape {shape}: a simulation built from the same scene")
@@ -692,7 +691,7 @@ class Simulation:
             f.from_numpy(arrays[k])
         for k in self._HOST:
             setattr(self, k, host[k])
-        if missing_reuse or (grown and self.contact_cache):
+        if missing_reuse:
             self.reuse[None] = self.scene.numerics.reuse_distance
             self._reset_reuse()
 
