@@ -15,7 +15,8 @@ def compile_options() -> dict:
     """Taichi compile options: TICEBOOM_ADVANCED_OPT=0 turns off Taichi's
     advanced IR optimisation (on by default). Measured on the CPU backend:
     without it a flume's kernels compile in 6 s instead of 60 s, with the
-    same results bit for bit, and run up to about 10 % slower; the test
+    same results bit for bit, and ran 9 % slower on a disk pack and between
+    3 % faster and 32 % slower in noisy flume profiles; the test
     suite, which builds dozens of layouts for short runs, turns it off
     (tests/conftest.py). docs/performance.md, "Compile time"."""
     return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "1") != "0")
