@@ -71,7 +71,7 @@ def _grown(saved: dict, now: dict) -> dict:
     return saved
 
 
-def _with_defaults(saved: dict) -> dict:
+def with_defaults(saved: dict) -> dict:
     """A saved case with the keys added since it was written set to the
     behaviour the run had (LEGACY, else the default): a checkpoint stays
     valid when a new key keeps that behaviour."""
@@ -102,7 +102,7 @@ def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray],
         raise SceneError("checkpoint", str(path),
                          f"a checkpoint of ticeboom {__version__} (it was written by {version})")
     now = json.loads(json.dumps(case_json, sort_keys=True))
-    saved = _grown(_with_defaults(saved), now)
+    saved = _grown(with_defaults(saved), now)
     if saved != now:
         diff = sorted(f"{t}.{k}" for t in now if isinstance(now[t], dict)
                       for k in now[t] if saved.get(t, {}).get(k) != now[t][k])

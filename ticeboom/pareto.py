@@ -57,15 +57,13 @@ def _options(run_dir: Path) -> tuple:
     recorded (sweep_case.json). A key added after the run was made takes the
     behaviour runs had before it existed (checkpoint.LEGACY), else its default."""
     import json
-    from .checkpoint import LEGACY
-    from .scenefile import NumericsTable
+    from .checkpoint import with_defaults
     path = run_dir / "sweep_case.json"
     try:
-        num = json.loads(path.read_text())["case"]["numerics"]
+        num = with_defaults(json.loads(path.read_text())["case"])["numerics"]
     except (OSError, ValueError, KeyError):
         raise SceneError("sweep run", str(run_dir), "a run folder of `ticeboom sweep` with sweep_case.json") from None
-    return tuple(sorted((f"numerics.{k}", num.get(k, LEGACY.get(("numerics", k), getattr(NumericsTable(), k))))
-                        for k in OPTIONS))
+    return tuple(sorted((f"numerics.{k}", num[k]) for k in OPTIONS))
 
 
 def read_runs(folders) -> list[dict]:
