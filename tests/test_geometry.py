@@ -1090,3 +1090,45 @@ def test_rim_window_is_rim_scan(probe):
     assert np.all(out[:, 1] == 1), f"{np.sum(out[:, 1] == 0)} poses differ from rim_scan"
     fam = np.tile(np.repeat([0, 1, 2], m), 2)
     assert np.mean(out[fam == 0, 0]) > 0.5          # rim-rim flume pairs: the window mostly applies
+
+
+def test_fixed_point_skips_the_second_rim(probe):
+    # is_fixed_point(A's rim result) certifies the closest pair of the two
+    # disks: wherever it holds, B's own rim search finds no nearer pair
+    # (squared distance not below A's by more than rounding, 1e-12 relative
+    # + 1e-18 m^2 as in test_disk_disk_matches_reference), and it holds
+    # for most rim-rim flume pairs, so disk_disk searches one rim there.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+
+    @ti.kernel
+    def sides(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
+              cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+              out: ti.types.ndarray()):
+        for i in range(Ra.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            va, p, q, g = geo.rim_over_face(a, an, Ra[i], b, bn, Rb[i])
+            vb, p2, q2, g2 = geo.rim_over_face(b, bn, Rb[i], a, an, Ra[i])
+            out[i, 3] = va + vb
+            p, q, g = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, 0, 0.0, a, a, 0.0)
+            p2, q2, g2 = geo.rim_scan(b, bn, Rb[i], a, an, Ra[i], False, 0, 0.0, b, b, 0.0)
+            out[i, 0] = geo.is_fixed_point(p, q, a, an, Ra[i])
+            out[i, 1] = g
+            out[i, 2] = g2
+
+    rng = np.random.default_rng(20261215)
+    m = 1500
+    ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    out = np.zeros((len(Ra), 4))
+    sides(ca, na, Ra, cb, nb, Rb, out)
+    fixed = out[:, 0] == 1
+    excess = out[fixed, 1] - out[fixed, 2] - (1e-12 * out[fixed, 1] + 1e-18)   # the tolerance of the reference test
+    assert np.all(excess <= 0.0), f"B's rim found a pair nearer than a certified one by {excess.max():.2e} m^2"
+    fam = np.repeat([0, 1, 2], m)
+    scanned = out[:, 3] == 0                     # pairs for which disk_disk searches rims
+    rimrim = scanned & (fam == 0)
+    assert np.mean(fixed[rimrim]) > 0.8, np.mean(fixed[rimrim])
+    assert np.any(~fixed & scanned)              # and it is not a blanket yes

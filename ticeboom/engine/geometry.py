@@ -42,6 +42,7 @@ RIM_SAMPLES = 12
 RIM_ITERS = 100      # refinement cap on a rim
 SEG_ITERS = 100      # along a segment (slopes can be nearly flat over a face)
 EDGE_FRAC = 1.0 - 1e-9
+FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair (is_fixed_point)
 
 
 @ti.func
@@ -378,6 +379,28 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
 
 
 @ti.func
+def is_fixed_point(p, q, c, n, R) -> ti.i32:
+    """1 if p is (to FIXED_POINT_TOL R) the point of disk (c, n, R) nearest
+    q, where q is already the point of the other disk nearest p.
+
+    Then (p, q) is the closest pair of the two disks, not only of A's rim:
+    |x - y|^2 is convex on the convex set A x B, and p = P_A(q), q = P_B(p)
+    are its optimality conditions (for x in A, y in B:
+    |x - y|^2 >= |p - q|^2 + 2 (p - q).(x - p) - 2 (p - q).(y - q) >= |p - q|^2,
+    both inner products having the sign of a projection). With p off P_A(q)
+    by e the bound loses at most 4 e R_B of squared distance (e = 1e-10 R:
+    5e-11 m on a floe contact), and the rim search of the other disk, whose
+    own minimum cannot be smaller, is skipped. It holds for nearly every
+    rim-to-rim contact of floes side by side, where both rim searches ended
+    on the same pair."""
+    pp, e = point_disk(q, c, n, R)
+    ok = 0
+    if (pp - p).norm() <= FIXED_POINT_TOL * R:
+        ok = 1
+    return ok
+
+
+@ti.func
 def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
     """Face flag, lens centre pc on A's plane, sine of the angle between the
     faces and the gap at pc (see disk_disk)."""
@@ -424,6 +447,11 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
       the reference as well. Symmetrically for B. When both are valid both
       closed forms are compared as before. (The results differ only where
       the two sides tie to rounding: the distance is then the same.)
+    - B's rim is not searched when A's rim search ended on a fixed point
+      of the alternating projections (is_fixed_point): that pair is then the
+      closest pair of the two disks, so B's side cannot give less. The
+      distance is the reference's to rounding (both sides end on the same
+      pair of a rim-rim contact), the points to 1e-13 rad;
     - a rim is first tried in the one sample interval facing the other
       disk (rim_window, exact where it applies: a ball bound proves that
       the full scan would keep that interval's minimum);
@@ -442,9 +470,12 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
             oka, kwa, twa, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
             if oka == 0:
                 a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False, kwa, twa, a1, b1, ga)
-            okb, kwb, twb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
-            if okb == 0:
-                b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False, kwb, twb, b2, a2, gb)
+            if is_fixed_point(a1, b1, ca, na, Ra):
+                gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
+            else:
+                okb, kwb, twb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
+                if okb == 0:
+                    b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False, kwb, twb, b2, a2, gb)
         if ga <= gb:
             pa = a1
             pb = b1
