@@ -1054,10 +1054,10 @@ def test_disk_disk_matches_reference(probe):
 
 
 def test_rim_window_is_rim_scan(probe):
-    # Where rim_window applies (ok = 1) it returns rim_scan's point, foot and
-    # squared distance bit for bit, and rim_scan reusing the interval the
-    # window refined gives its own result bit for bit; the window applies to
-    # most flume rim-rim pairs.
+    # Where rim_window applies (ok = 1) it finds rim_scan's minimum: the same
+    # squared distance to 1e-12 relative (+1e-18 m^2) and the same points to
+    # 1e-9 m (the root to 1e-13 rad, reached from phi = 0 instead of the
+    # false-position point); it applies to most flume rim-rim pairs.
     import taichi as ti
     from ticeboom.engine import geometry as geo
 
@@ -1070,26 +1070,27 @@ def test_rim_window_is_rim_scan(probe):
             an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
             b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
-            ok, kw, tw, p, q, g = geo.rim_window(a, an, Ra[i], b, bn, Rb[i])
-            p2, q2, g2 = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, 0, 0.0, a, a, 0.0)
-            p3, q3, g3 = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, kw, tw, p, q, g)   # reusing its interval
+            ok, p, q, g = geo.rim_window(a, an, Ra[i], b, bn, Rb[i])
+            p2, q2, g2 = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False)
             out[i, 0] = ok
-            out[i, 1] = 1
-            if ok == 1 and (g != g2 or (p != p2).any() or (q != q2).any()):
-                out[i, 1] = 0
-            if g3 != g2 or (p3 != p2).any() or (q3 != q2).any():
-                out[i, 1] = 0
+            out[i, 1] = g
+            out[i, 2] = g2
+            out[i, 3] = ti.max((p - p2).norm(), (q - q2).norm())
 
     rng = np.random.default_rng(20241215)
     m = 1500
     ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
     ca, na, Ra, cb, nb, Rb = (np.concatenate([x, y]) for x, y in ((ca, cb), (na, nb), (Ra, Rb),
                                                                      (cb, ca), (nb, na), (Rb, Ra)))
-    out = np.zeros((len(Ra), 2))
+    out = np.zeros((len(Ra), 4))
     both(ca, na, Ra, cb, nb, Rb, out)
-    assert np.all(out[:, 1] == 1), f"{np.sum(out[:, 1] == 0)} poses differ from rim_scan"
+    ok = out[:, 0] == 1
+    err = np.abs(out[ok, 1] - out[ok, 2]) - (1e-12 * out[ok, 2] + 1e-18)
+    assert np.all(err <= 0.0), f"{np.sum(err > 0)} squared distances differ from rim_scan's"
+    unique = ok & (out[:, 2] > 1e-18)            # intersecting cores: a chord of minimisers
+    assert np.all(out[unique, 3] <= 1e-9), f"points off by up to {out[unique, 3].max():.2e} m"
     fam = np.tile(np.repeat([0, 1, 2], m), 2)
-    assert np.mean(out[fam == 0, 0]) > 0.5          # rim-rim flume pairs: the window mostly applies
+    assert np.mean(ok[fam == 0]) > 0.5           # rim-rim flume pairs: the window mostly applies
 
 
 def test_fixed_point_skips_the_second_rim(probe):
@@ -1113,8 +1114,8 @@ def test_fixed_point_skips_the_second_rim(probe):
             va, p, q, g = geo.rim_over_face(a, an, Ra[i], b, bn, Rb[i])
             vb, p2, q2, g2 = geo.rim_over_face(b, bn, Rb[i], a, an, Ra[i])
             out[i, 3] = va + vb
-            p, q, g = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False, 0, 0.0, a, a, 0.0)
-            p2, q2, g2 = geo.rim_scan(b, bn, Rb[i], a, an, Ra[i], False, 0, 0.0, b, b, 0.0)
+            p, q, g = geo.rim_scan(a, an, Ra[i], b, bn, Rb[i], False)
+            p2, q2, g2 = geo.rim_scan(b, bn, Rb[i], a, an, Ra[i], False)
             out[i, 0] = geo.is_fixed_point(p, q, a, an, Ra[i])
             out[i, 1] = g
             out[i, 2] = g2

@@ -17,9 +17,11 @@ point but to 1e-12 rad):
   the other's plane with its nearest rim point over the other's face; that
   side then needs no rim search (and the other side neither: its value
   cannot be smaller). Otherwise each 1-D minimum is located by sampling the
-  rim (or, proven equivalent by a ball bound, only the interval facing the
-  other disk: rim_window) and refined by safeguarded Newton on the exact
-  derivatives g' = 2 (p - P_B(p)) . dp/dtheta and g''. disk_disk_reference
+  rim (or, proven equivalent by a ball bound, only the arc facing the other
+  disk: rim_window) and refined by safeguarded Newton on the exact
+  derivatives g' = 2 (p - P_B(p)) . dp/dtheta and g''. When A's minimum is
+  also a fixed point of the projections back onto A, it is the closest pair
+  of the two (convex) disks and B's rim is not searched. disk_disk_reference
   keeps the former evaluation (both rims always, Illinois false position);
   both find the same minimum to 1e-13 rad (tests/test_geometry.py).
 - parallel (or nearly, angle < par_tol) disks whose faces overlap: a whole
@@ -166,19 +168,16 @@ def _rim_eval2(c, u, v, R, th, cb, nb, Rb):
 
 
 @ti.func
-def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
+def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, th, cb, nb, Rb):
     """Root of dg/dtheta in [lo, hi] (dlo < 0 < dhi) by safeguarded Newton on
-    the exact g' and g'' (_rim_eval2), from the false-position point of the
-    bracket. Every evaluation shrinks the bracket by the sign of g'; a
-    Newton step that leaves the bracket (or g'' <= 0, or a kink of g'' where
-    the projection onto B passes from the face to the rim) is replaced by a
-    bisection, so the root is found even where Newton would not converge.
-    Stops when the Newton step is below 1e-13 rad (quadratic convergence:
-    the root is then known far below that) or the bracket is below 1e-13,
-    the tolerance of the former Illinois refinement: both locate the same
-    root to 1e-13 rad (about 4 evaluations instead of 10 on a rim-rim
-    contact)."""
-    th = (lo * dhi - hi * dlo) / (dhi - dlo)
+    the exact g' and g'' (_rim_eval2), from th in the bracket. Every
+    evaluation shrinks the bracket by the sign of g'; a Newton step that
+    leaves the bracket (or g'' <= 0, or a kink of g'' where the projection
+    onto B passes from the face to the rim) is replaced by a bisection, so
+    the root is found even where Newton would not converge. Stops when the
+    Newton step is below 1e-13 rad (quadratic convergence: the root is then
+    known far below that) or the bracket is below 1e-13, the tolerance of
+    the former Illinois refinement: both locate the same root to 1e-13 rad."""
     for it in range(RIM_ITERS):
         g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
         if d == 0.0:
@@ -240,14 +239,13 @@ def rim_over_face(c, n, R, cb, nb, Rb):
 
 
 @ti.func
-def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template(), kw, tw, pw, qw, gw):
+def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb)
     when the closed form (rim_over_face) does not apply: the rim is sampled at
     RIM_SAMPLES angles (rotation recurrence, no trig) and every interval
     where the slope turns from negative to non-negative holds a local minimum
-    and is refined (Newton, or the former Illinois steps when reference).
-    kw > 0: interval kw was refined already by rim_window (root tw, points
-    pw, qw, squared distance gw) and is not recomputed.
+    and is refined (Newton from the false-position point, or the former
+    Illinois steps when reference).
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     u, v = perpendicular_basis(n)
     h = 2.0 * math.pi / RIM_SAMPLES
@@ -272,20 +270,17 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template(), kw, tw, pw, qw, gw):
             best_th = th
             best_ref = 0
         if k > 0 and d_prev < 0.0 and dk >= 0.0:
-            t_ref = tw
-            pr = pw
-            qr = qw
-            gr = gw
-            if k != kw:
-                t_ref = th
-                if dk > 0.0:
-                    if ti.static(reference):
-                        t_ref = _refine_rim_illinois(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-                    else:
-                        t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-                pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
-                qr, er = point_disk(pr, cb, nb, Rb)
-                gr = (pr - qr).norm_sqr()
+            t_ref = th
+            if dk > 0.0:
+                lo = th - h
+                if ti.static(reference):
+                    t_ref = _refine_rim_illinois(c, u, v, R, lo, th, d_prev, dk, cb, nb, Rb)
+                else:
+                    t_ref = _refine_rim(c, u, v, R, lo, th, d_prev, dk,
+                                        (lo * dk - th * d_prev) / (dk - d_prev), cb, nb, Rb)
+            pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
+            qr, er = point_disk(pr, cb, nb, Rb)
+            gr = (pr - qr).norm_sqr()
             if gr < best_g:
                 best_g = gr
                 best_th = t_ref
@@ -303,67 +298,53 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template(), kw, tw, pw, qw, gw):
 
 @ti.func
 def rim_window(c, n, R, cb, nb, Rb):
-    """Shortcut of rim_scan (the same result, bit for bit, where it applies):
-    only the sample interval [th_{k-1}, th_k] that holds the direction th0
-    from c towards cb (projected onto the plane) is evaluated and refined.
-    Returns (ok, p, q, g); ok = 0 means: run rim_scan.
+    """Shortcut of rim_scan (the same minimum, to 1e-13 rad, where it
+    applies): only the arc |phi| <= h/2 (h = 2 pi / RIM_SAMPLES) about the
+    direction e1 from c towards cb (projected onto the plane) is searched,
+    by safeguarded Newton from phi = 0. Returns (ok, p, q, g); ok = 0 means:
+    run rim_scan.
 
     Why it is exact: dist(x, disk B) >= |x - cb| - Rb (B lies in the ball of
-    radius Rb about cb), and along the rim
-        |p(th) - cb|^2 = |c - cb|^2 + R^2 - 2 R w cos(th - th0)
-    (w = length of the projected offset) grows with |th - th0| up to pi. If
-    the refined minimum g_r of the interval is bracketed as in rim_scan
-    (slope < 0 at th_{k-1}, > 0 at th_k) and both ends lie outside the ball
-    of radius Rb + sqrt(g_r) (with a relative margin of 1e-12), every rim
-    point outside the interval, in particular every other sample and every
-    other refined root of rim_scan, is farther from B than g_r. rim_scan
-    would then keep this interval's root, computed here from the same
-    bracket (the same recurrence for the sample points, the same slopes), so
-    with the same result. It applies to nearly all rim-to-rim contacts of
-    floes side by side (the ball bound is tight there); else ok = 0, and
-    kw > 0 names the bracketed interval it refined (t_ref, p, q, g: the same
-    values rim_scan would compute there, which it then reuses).
-    Returns (ok, kw, t_ref, p, q, g)."""
+    radius Rb about cb), and along the rim p(phi) = c + R (cos phi e1 +
+    sin phi e2)
+        |p(phi) - cb|^2 = |c - cb|^2 + R^2 - 2 R w cos(phi)
+    (w = length of the projected offset) grows with |phi| up to pi. If the
+    slope of g = dist^2 is negative at -h/2 and positive at +h/2 (a
+    bracketed minimum, as rim_scan brackets them) and both ends lie outside
+    the ball of radius Rb + sqrt(g_r) about cb (g_r the refined minimum,
+    with a relative margin of 1e-12), every rim point outside the arc is
+    farther from B than g_r, so the arc's minimum is the rim's. It applies
+    to nearly all rim-to-rim contacts of floes side by side (their nearest
+    rim points face each other, so phi = 0 is within a few mrad of the
+    root: Newton needs two or three evaluations, no sampling, no atan2)."""
     ok = 0
-    kw = 0
-    t_ref = 0.0
     p = c
     q = c
     g = 1e300
-    u, v = perpendicular_basis(n)
     off = cb - c
-    wu = off.dot(u)
-    wv = off.dot(v)
-    if wu * wu + wv * wv > 1e-18 * R * R:
-        h = 2.0 * math.pi / RIM_SAMPLES
-        th0 = ti.atan2(wv, wu)
-        if th0 < 0.0:
-            th0 += 2.0 * math.pi
-        k = ti.min(ti.max(ti.cast(th0 / h, ti.i32) + 1, 1), RIM_SAMPLES)
-        ch = ti.cos(h)
-        sh = ti.sin(h)
-        ct = 1.0
-        st = 0.0
-        for j in range(k - 1):          # the rotation recurrence of rim_scan, to sample k - 1
-            ct, st = ct * ch - st * sh, st * ch + ct * sh
-        p0 = c + R * (ct * u + st * v)
+    w_vec = off - off.dot(n) * n
+    w = w_vec.norm()
+    if w > 1e-9 * R:
+        e1 = w_vec / w
+        e2 = n.cross(e1)
+        half = math.pi / RIM_SAMPLES                 # h / 2
+        C = ti.cos(half)
+        S = ti.sin(half)
+        p0 = c + R * (C * e1 - S * e2)
         q0, e0 = point_disk(p0, cb, nb, Rb)
-        d_prev = 2.0 * (p0 - q0).dot(R * (-st * u + ct * v))
-        ct, st = ct * ch - st * sh, st * ch + ct * sh
-        p1 = c + R * (ct * u + st * v)
-        q1, e1 = point_disk(p1, cb, nb, Rb)
-        dk = 2.0 * (p1 - q1).dot(R * (-st * u + ct * v))
-        th = h * k
-        if d_prev < 0.0 and dk > 0.0:
-            kw = k
-            t_ref = _refine_rim(c, u, v, R, th - h, th, d_prev, dk, cb, nb, Rb)
-            p = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
+        d0 = 2.0 * (p0 - q0).dot(R * (S * e1 + C * e2))
+        p1 = c + R * (C * e1 + S * e2)
+        q1, ee = point_disk(p1, cb, nb, Rb)
+        d1 = 2.0 * (p1 - q1).dot(R * (-S * e1 + C * e2))
+        if d0 < 0.0 and d1 > 0.0:
+            phi = _refine_rim(c, e1, e2, R, -half, half, d0, d1, 0.0, cb, nb, Rb)
+            p = c + R * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
             q, er = point_disk(p, cb, nb, Rb)
             g = (p - q).norm_sqr()
             ball = (ti.sqrt(g) + Rb) * (1.0 + 1e-12)
             if (p0 - cb).norm() > ball and (p1 - cb).norm() > ball:
                 ok = 1
-    return ok, kw, t_ref, p, q, g
+    return ok, p, q, g
 
 
 @ti.func
@@ -374,7 +355,7 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
     Returns (point on the rim, closest point on the other disk, squared distance)."""
     valid, p, q, g = rim_over_face(c, n, R, cb, nb, Rb)
     if valid == 0:
-        p, q, g = rim_scan(c, n, R, cb, nb, Rb, True, 0, 0.0, c, c, 0.0)
+        p, q, g = rim_scan(c, n, R, cb, nb, Rb, True)
     return p, q, g
 
 
@@ -452,9 +433,10 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
       closest pair of the two disks, so B's side cannot give less. The
       distance is the reference's to rounding (both sides end on the same
       pair of a rim-rim contact), the points to 1e-13 rad;
-    - a rim is first tried in the one sample interval facing the other
-      disk (rim_window, exact where it applies: a ball bound proves that
-      the full scan would keep that interval's minimum);
+    - a rim is first tried in the 30-degree arc facing the other disk
+      (rim_window, exact where it applies: a ball bound proves that the
+      full scan would find no nearer point outside it), with Newton
+      started from the direction to the other disk;
     - the refinement of a bracketed minimum is safeguarded Newton
       (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad."""
     pa = ca
@@ -467,15 +449,15 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
         vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
         if va == 0 and vb == 0:
-            oka, kwa, twa, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
+            oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
             if oka == 0:
-                a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False, kwa, twa, a1, b1, ga)
+                a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
             if is_fixed_point(a1, b1, ca, na, Ra):
                 gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
             else:
-                okb, kwb, twb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
+                okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
                 if okb == 0:
-                    b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False, kwb, twb, b2, a2, gb)
+                    b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
         if ga <= gb:
             pa = a1
             pb = b1
