@@ -185,13 +185,13 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
         fr.st, fr.waiting = host["run"], host["waiting"]
         fr.rng.bit_generator.state = host["rng"]
         t_start, active = sim.time, int(sim.active().sum())
-        fr.interval(sim.advance(fr.steps_per_row))            # warm-up interval (compile)
+        fr.interval(sim.advance(fr.steps_per_row, loads="mean"))   # warm-up interval (compile)
         ti.profiler.clear_kernel_profiler_info()
         adv = drv = 0.0
         r0, (f0, u0) = sim.rebuild_count, sim.reuse_counts()
         for _ in range(intervals):
             t0 = time.perf_counter()
-            loads = sim.advance(fr.steps_per_row)
+            loads = sim.advance(fr.steps_per_row, loads="mean")
             t1 = time.perf_counter()
             fr.interval(loads)
             drv += time.perf_counter() - t1
@@ -361,7 +361,29 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+_USAGE = """usage (developer entry points; the user command is `ticeboom bench`):
+  python -m ticeboom.bench table BENCH.json
+  python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set KEY=VALUE ...]
+  python -m ticeboom.bench profile KIND N STEPS SETTLE THREADS
+  python -m ticeboom.bench KIND N STEPS SETTLE THREADS [REPEAT]     (KIND: disk | sphere)"""
+
+
+def _main(argv):
+    nargs = {"table": 1, "profile": 5}
+    if not argv or argv[0] in ("-h", "--help"):
+        sys.exit(_USAGE)
+    if argv[0] in nargs and len(argv) - 1 != nargs[argv[0]]:
+        sys.exit(f"{argv[0]}: expected {nargs[argv[0]]} arguments, got {len(argv) - 1}\n{_USAGE}")
+    if argv[0] == "profile-run" and len([a for i, a in enumerate(argv[1:]) if a != "--set"
+                                         and (i == 0 or argv[i] != "--set")]) < 4:
+        sys.exit(f"profile-run: expected SCENE RUN_DIR INTERVALS REUSE...\n{_USAGE}")
+    if argv[0] not in ("table", "profile", "profile-run") and (argv[0] not in ("disk", "sphere")
+                                                                or len(argv) not in (5, 6)):
+        sys.exit(_USAGE)
+
+
 if __name__ == "__main__":
+    _main(sys.argv[1:])
     if sys.argv[1] == "table":
         with open(sys.argv[2]) as f:
             print(markdown(json.load(f)))

@@ -275,9 +275,13 @@ def body_contacts(s: ti.template(), i, rec, parity):
             ft = vec3(0.0)
             p_damp = 0.0
             slip = 0.0
-            if s.plane_active[p] == 1:
-                m = s.plane_normal[p]
-                p0 = s.plane_point[p]
+            m = s.plane_normal[p]
+            p0 = s.plane_point[p]
+            sc = (xi - p0).dot(m)            # every core point lies within R1 of the centre
+            near = 0
+            if s.plane_active[p] == 1 and sc - R1i < R2i and sc + R1i > -s.plane_depth[p]:
+                near = 1
+            if near == 1:
                 pa, pb, face, pc, sn, gap_c = geo.body_plane(ki, xi, ni, R1i, p0, m, tol)
                 # signed distance along the plane normal: a core that crossed
                 # the plane still gets pushed back out
@@ -301,10 +305,13 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 fs += f
                 ts += (cp - xi).cross(f)
                 record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
-            s.plane_ft[i, p] = ft
-            s.plane_delta[i, p] = delta
-            s.plane_force[i, p] = f
-            s.plane_cp[i, p] = cp
+            if near == 1 or s.plane_delta[i, p] != 0.0 or slip != 0.0:
+                # a far plane's slot that is already empty is not rewritten
+                # (its contact point is read only where the overlap is > 0)
+                s.plane_ft[i, p] = ft
+                s.plane_delta[i, p] = delta
+                s.plane_force[i, p] = f
+                s.plane_cp[i, p] = cp
             e_damp += p_damp * dt
             e_slip += slip
     if ti.static(s.n_tethers > 0):

@@ -28,9 +28,10 @@ point but to 1e-12 rad):
   region is closest; the contact point is put at the middle of the lens where
   the projected faces overlap (no spurious torque, no dependence on a guess).
 - disk to segment: the distance to a convex set is convex along a line, so
-  the minimum over the segment parameter is found by bracketing the monotone
-  derivative; a segment lying parallel over a face uses the middle of the
-  covered interval.
+  the minimum over the segment parameter is bracketed by the slopes at the
+  ends and refined by safeguarded Newton on the exact derivatives; a
+  segment lying parallel over a face uses the middle of the covered
+  interval (as the closest pair too, where the minimum is flat).
 - segment to segment and to plane: closed forms (parallel: middle of overlap).
 """
 import math
@@ -498,10 +499,71 @@ def _seg_slope(s0, d, t, c, n, R):
 
 
 @ti.func
+def _seg_eval2(s0, d, t, c, n, R):
+    """Half the first and second derivatives of g(t) = |p - P(p)|^2 along
+    p = s0 + t d (P: projection onto the disk): g'/2 = r . d with r = p - P(p)
+    and g''/2 = d . (I - J) d, J the Jacobian of P: over the face
+    J = I - n n^T, so g''/2 = (n . d)^2; beyond the rim (in-plane offset
+    |w| > R) J = (R/|w|) (I - n n^T - w^ w^T)."""
+    p = s0 + t * d
+    u = p - c
+    z = u.dot(n)
+    w = u - z * n
+    wl = w.norm()
+    dn = d.dot(n)
+    r = z * n
+    h = dn * dn
+    if wl > R:
+        k = R / wl
+        r = r + (1.0 - k) * w
+        dw = w.dot(d) / wl
+        dd = d.norm_sqr()
+        h = dd - k * (dd - dn * dn - dw * dw)
+    return r.dot(d), h
+
+
+@ti.func
+def _refine_segment(s0, d, c, n, R, lo, hi, glo, ghi, t):
+    """Root of the slope of the squared distance along the segment in
+    [lo, hi] (glo < 0 < ghi), by safeguarded Newton from t (as _refine_rim:
+    every evaluation shrinks the bracket by the sign of the slope; a step
+    outside the bracket, or a non-positive curvature, becomes a bisection).
+    Stops when the step is below 1e-14 (in units of the segment length) or
+    the bracket is. The squared distance is convex along a line (the
+    distance to a convex set is), so the root is its minimum; a vertical
+    roughness cylinder beside a flat floe is a parabola, found in one step."""
+    for it in range(SEG_ITERS):
+        g, h = _seg_eval2(s0, d, t, c, n, R)
+        if g == 0.0:
+            break
+        if g > 0.0:
+            hi = t
+        else:
+            lo = t
+        tn = 0.5 * (lo + hi)
+        conv = 0
+        if h > 0.0:
+            step = -g / h
+            if ti.abs(step) < 1e-14:
+                conv = 1
+                tn = t + step
+            elif t + step > lo and t + step < hi:
+                tn = t + step
+        t = tn
+        if conv == 1 or hi - lo < 1e-14:
+            break
+    return t
+
+
+@ti.func
 def disk_segment(c, n, R, s0, s1, par_tol):
     """Closest points (on the disk, on the segment s0-s1), face flag and the
     application point on the disk for a segment lying parallel over the face
-    (middle of the part of the segment over the face)."""
+    (middle of the part of the segment over the face). The segment parameter
+    of the minimum is bracketed by the slopes at its ends and refined by
+    safeguarded Newton from the point of the line nearest the disk centre;
+    where that middle is as near as the refined point (a flat minimum), it
+    is returned as the closest pair, so the disk's point lies in the face."""
     d = s1 - s0
     L = d.norm()
     t = 0.0
@@ -512,22 +574,10 @@ def disk_segment(c, n, R, s0, s1, par_tol):
             if g1 <= 0.0:
                 t = 1.0
             else:
-                lo = 0.0
-                hi = 1.0
-                glo = g0
-                ghi = g1
-                side = 0
-                for it in range(SEG_ITERS):
-                    if it % 2 == 0:
-                        t = (lo * ghi - hi * glo) / (ghi - glo)
-                    else:
-                        t = 0.5 * (lo + hi)
-                    if hi - lo < 1e-14:
-                        break
-                    g = _seg_slope(s0, d, t, c, n, R)
-                    if g == 0.0:
-                        break
-                    lo, hi, glo, ghi, side = illinois_update(lo, hi, glo, ghi, t, g, side)
+                t0 = ti.math.clamp((c - s0).dot(d) / (L * L), 0.0, 1.0)
+                if t0 <= 0.0 or t0 >= 1.0:
+                    t0 = 0.5
+                t = _refine_segment(s0, d, c, n, R, 0.0, 1.0, g0, g1, t0)
     ps = s0 + t * d
     pd, e = point_disk(ps, c, n, R)
     face = 0
@@ -546,6 +596,11 @@ def disk_segment(c, n, R, s0, s1, par_tol):
                 face = 1
                 pm = s0 + 0.5 * (t0 + t1) * d
                 pc = pm - (pm - c).dot(n) * n
+                if (pm - pc).norm_sqr() <= (pd - ps).norm_sqr() * (1.0 + 1e-12):
+                    # a flat minimum (the segment parallel over the face):
+                    # its middle is a closest pair too, inside the face
+                    ps = pm
+                    pd = pc
     return pd, ps, face, pc, 0.0, (pd - ps).norm()
 
 
