@@ -150,23 +150,3 @@ def test_edge_rule_rim_on_face(rule, mu):
     assert r.max() <= mu * (1 + 1e-6)
     assert np.median(r) == pytest.approx(mu, rel=2e-3)
 
-
-def test_mean_loads_are_the_mean_of_the_step_loads():
-    # advance(loads="mean") sums the static-body loads on the device (fixed
-    # point, MEAN_CHUNK steps a row): the same mean as the per-step loads of
-    # the same steps, to rounding, and the same trajectory bit for bit.
-    def sim_of():
-        sb = builder(dt=5e-4, gravity=(0, 0, -9.81))
-        sb.add_plane((0, 0, 0), (0, 0, 1), "wall")
-        sb.add_floes([[0, 0, R2 + 0.002], [0.3, 0, R2 + 0.01]], R1, R2, v=[[0.1, 0, 0], [0, 0.05, 0]])
-        return sb.build()
-    a, b = sim_of(), sim_of()
-    steps = 3 * a.MEAN_CHUNK + 5                   # several rows and a partial one
-    per_step = a.advance(steps)
-    mean = b.advance(steps, loads="mean")
-    assert mean.shape == (1,) + per_step.shape[1:]
-    assert np.abs(per_step).max() > 0.1            # the floes land on the plane
-    np.testing.assert_allclose(mean[0], per_step.mean(axis=0), rtol=1e-12, atol=1e-15)
-    np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
-    with pytest.raises(tb.SceneError, match="loads"):
-        a.advance(1, loads="sum")

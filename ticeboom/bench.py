@@ -185,13 +185,13 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
         fr.st, fr.waiting = host["run"], host["waiting"]
         fr.rng.bit_generator.state = host["rng"]
         t_start, active = sim.time, int(sim.active().sum())
-        fr.interval(sim.advance(fr.steps_per_row, loads="mean"))   # warm-up interval (compile)
+        fr.interval(sim.advance(fr.steps_per_row))            # warm-up interval (compile)
         ti.profiler.clear_kernel_profiler_info()
         adv = drv = 0.0
         r0, (f0, u0) = sim.rebuild_count, sim.reuse_counts()
         for _ in range(intervals):
             t0 = time.perf_counter()
-            loads = sim.advance(fr.steps_per_row, loads="mean")
+            loads = sim.advance(fr.steps_per_row)
             t1 = time.perf_counter()
             fr.interval(loads)
             drv += time.perf_counter() - t1

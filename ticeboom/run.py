@@ -318,7 +318,7 @@ class FlumeRun:
         try:
             with _StopRequest() as stop:
                 while True:
-                    loads = sim.advance(self.steps_per_row, loads="mean")
+                    loads = sim.advance(self.steps_per_row)
                     st.stop_reason = self.interval(loads)
                     if not st.stop_reason and self.wall_limit is not None and \
                             time.perf_counter() - self.t_start >= self.wall_limit:

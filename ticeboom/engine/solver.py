@@ -491,28 +491,21 @@ class Simulation:
                 f"a body has {ov[2]} static segments within reach but "
                 f"numerics.max_static_neighbours = {self.max_spairs}; raise it (step {self.step_count})")
 
-    def advance(self, steps: int, loads: bool | str = True):
+    def advance(self, steps: int, loads: bool = True):
         """Advance `steps` steps of dt. Returns the loads on the static bodies
         for each step, shape (steps, n_static, 6): force [N] then moment about
         the body's reference point [N m] (plane point; segment midpoint),
-        as exerted by the dynamic bodies on it; with loads="mean" only their
-        mean over the steps, shape (1, n_static, 6) (summed exactly on the
-        device, one row read back per chunk instead of one per step); None
-        if loads=False."""
+        as exerted by the dynamic bodies on it; None if loads=False."""
         if not (isinstance(steps, (int, np.integer)) and steps >= 0):
             raise SceneError("steps", steps, "a non-negative integer")
-        if loads not in (True, False, "mean"):
-            raise SceneError("loads", loads, 'True (per step), "mean" or False')
-        mean = loads == "mean"
         rows = []
-        total = np.zeros((max(self.n_static, 1), 6))
         dt = self.dt[None]
         done = 0
         while done < steps:
-            m = min(self.MEAN_CHUNK if mean else self.chunk, steps - done)
-            self._clear_loads(1 if mean else m)
+            m = min(self.chunk, steps - done)
+            self._clear_loads(m)
             for r in range(m):
-                st = self._step_kernel(0 if mean else r, self.step_count % 2)
+                st = self._step_kernel(r, self.step_count % 2)
                 self.step_count += 1
                 self.time += dt
                 if self.step_count == 1:
@@ -532,29 +525,25 @@ class Simulation:
                         f"or on the wrong side of a plane, impacts too fast for k_n, or dt too large")
                 if st & 1:
                     self._rebuild()
-            if mean:
-                total += self._load_row0()
-            elif loads:
-                rows.append(self.load_hist.to_numpy()[:m, :self.n_static] / contacts.LOAD_SCALE)
+            if loads:
+                rows.append(self._read_load_rows(m) / contacts.LOAD_SCALE)
             done += m
-        if mean:
-            return (total[:self.n_static] / (contacts.LOAD_SCALE * max(steps, 1)))[None]
         if loads:
             return np.concatenate(rows) if rows else np.zeros((0, self.n_static, 6))
         return None
 
-    MEAN_CHUNK = 16     # steps summed in one fixed-point row: as far from i64 overflow as 16 stored steps
-
-    def _load_row0(self) -> np.ndarray:
-        """Row 0 of the load buffer (fixed point, as float64)."""
-        out = np.empty((self.load_hist.shape[1], 6), np.int64)
-        self._copy_row0(out)
-        return out.astype(np.float64)
+    def _read_load_rows(self, m: int) -> np.ndarray:
+        """The first m rows of the load buffer, static bodies only (fixed
+        point, as float64): a copy of what the steps wrote, not of the whole
+        buffer (load_chunk rows)."""
+        out = np.empty((m, max(self.n_static, 1), 6), np.int64)
+        self._copy_rows(out)
+        return out[:, :self.n_static].astype(np.float64)
 
     @ti.kernel
-    def _copy_row0(self, out: ti.types.ndarray()):
-        for g, c in ti.ndrange(self.load_hist.shape[1], 6):
-            out[g, c] = self.load_hist[0, g, c]
+    def _copy_rows(self, out: ti.types.ndarray()):
+        for r, g, c in ti.ndrange(out.shape[0], out.shape[1], 6):
+            out[r, g, c] = self.load_hist[r, g, c]
 
     # ---------------------------------------------------------------- feed
     def _check_indices(self, idx, want_active: int):
