@@ -315,3 +315,21 @@ def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short
         through = section_force(snap["x"], snap["pair_i"], snap["pair_j"], snap["pair_force"], xs)
         drag_upstream = snap["drag"][(snap["x"][:, 0] <= xs), 0].sum()
         assert through == pytest.approx(drag_upstream, rel=0.05, abs=0.02 * s["boom_force_N"])
+
+
+def test_table4_start_column_names_each_seed_when_they_differ(tmp_path):
+    # The "start" column of Table 4 comes from the runs' own parameters: one
+    # word when all seeds agree, each seed's start when they do not.
+    import json
+
+    import h5py
+    from ticeboom.table4 import _start_of
+    for seed, start in ((1, "prefill"), (2, "feed")):
+        d = tmp_path / "case" / f"seed{seed}"
+        d.mkdir(parents=True)
+        with h5py.File(d / "run.h5", "w") as f:
+            f.attrs["case_json"] = json.dumps({"feed": {"start": start}})
+    assert _start_of(tmp_path / "case", "feed") == "seed1 prefill, seed2 feed"
+    (tmp_path / "case" / "seed2" / "run.h5").unlink()
+    assert _start_of(tmp_path / "case", "feed") == "prefill"
+    assert _start_of(tmp_path / "none", "feed") == "feed"

@@ -75,13 +75,19 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
 
 
 def _start_of(case_dir: Path, default: str) -> str:
-    """The feed start the runs of a case used (from a run.h5's parameters)."""
+    """The feed start the runs of a case used (from their run.h5 parameters):
+    one word when all agree, else each seed's ("seed1 prefill, seed2 feed")."""
     import h5py
+    starts = {}
     for d in sorted(case_dir.glob("seed*")):
         if (d / "run.h5").is_file():
             with h5py.File(d / "run.h5", "r") as f:
-                return json.loads(f.attrs["case_json"])["feed"]["start"]
-    return default
+                starts[d.name] = json.loads(f.attrs["case_json"])["feed"]["start"]
+    if not starts:
+        return default
+    if len(set(starts.values())) == 1:
+        return next(iter(starts.values()))
+    return ", ".join(f"{k} {v}" for k, v in starts.items())
 
 
 def write_table(rows: list[dict], out: Path, command: str):
