@@ -100,3 +100,15 @@ def test_stability_bisection_and_guard():
                                                     or "numerics.max_overlap" in far["message"])
     again = stability.trial(sim, snap, 0.05 * est["centre"], T)   # the snapshot restores the run exactly
     assert again["balance_error"] == first["balance_error"] and again["growth"] == first["growth"]
+
+
+def test_kernel_cache_folder_is_per_source_version(monkeypatch):
+    # Compiled kernels are cached per version of the package source, so a
+    # kernel cached by other code is never loaded; the user's own
+    # TI_OFFLINE_CACHE_FILE_PATH wins.
+    from ticeboom import runtime
+    monkeypatch.delenv("TI_OFFLINE_CACHE_FILE_PATH", raising=False)
+    a = runtime.kernel_cache_dir()
+    assert a == runtime.kernel_cache_dir() and "ticeboom-" in a and len(a.rsplit("-", 1)[1]) == 12
+    monkeypatch.setenv("TI_OFFLINE_CACHE_FILE_PATH", "/tmp/mine")
+    assert runtime.kernel_cache_dir() is None

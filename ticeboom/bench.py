@@ -75,8 +75,10 @@ def _profile_init(threads: int):
     """ti.init as ticeboom.init does, plus the kernel profiler (own process)."""
     import taichi as ti
     from . import runtime
+    cache = runtime.kernel_cache_dir()
     ti.init(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, log_level=ti.WARN, fast_math=False,
-            cpu_max_num_threads=int(threads), kernel_profiler=True, **runtime.compile_options())
+            cpu_max_num_threads=int(threads), kernel_profiler=True, **runtime.compile_options(),
+            **({"offline_cache_file_path": cache} if cache else {}))
     runtime._state["arch"] = "x64"
     return ti
 

@@ -22,6 +22,27 @@ def compile_options() -> dict:
     return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "1") != "0")
 
 
+def kernel_cache_dir() -> str | None:
+    """Taichi's offline kernel cache, one folder per version of this
+    package's source: ~/.cache/taichi/ticeboom-<hash of ticeboom/*.py>.
+    Taichi's own cache key missed a change of the engine's functions on this
+    machine (a kernel cached by an earlier version of the code was loaded,
+    so a resumed run differed from the uninterrupted one); a folder per
+    source version makes that impossible. None (Taichi's default) when the
+    user sets TI_OFFLINE_CACHE_FILE_PATH."""
+    if os.environ.get("TI_OFFLINE_CACHE_FILE_PATH"):
+        return None
+    import hashlib
+    from pathlib import Path
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "taichi"
+    return str(base / f"ticeboom-{h.hexdigest()[:12]}")
+
+
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
     """Initialise Taichi once (f64, fast_math off). arch: cpu (default), cuda, vulkan, metal,
     gpu; threads: CPU threads (default: all). Returns the arch in use.
@@ -36,6 +57,9 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
               **compile_options())
     if threads:
         kw["cpu_max_num_threads"] = int(threads)
+    cache = kernel_cache_dir()
+    if cache:
+        kw["offline_cache_file_path"] = cache
     ti.init(**kw)
     got = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
     if arch not in ("cpu", "gpu") and got != arch:
