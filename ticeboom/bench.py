@@ -75,10 +75,9 @@ def _profile_init(threads: int):
     """ti.init as ticeboom.init does, plus the kernel profiler (own process)."""
     import taichi as ti
     from . import runtime
-    cache = runtime.kernel_cache_dir()
     ti.init(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, log_level=ti.WARN, fast_math=False,
             cpu_max_num_threads=int(threads), kernel_profiler=True, **runtime.compile_options(),
-            **({"offline_cache_file_path": cache} if cache else {}))
+            **runtime.kernel_cache_options())
     runtime._state["arch"] = "x64"
     return ti
 
@@ -305,7 +304,8 @@ def main(args) -> int:
                             ke_rotation_ticeboom=s["ke_rotation"], ke_rotation_lammps=lr["ke_rotation"],
                             rebuilds_ticeboom=s["rebuilds"], neighbor_builds_lammps=lr["neighbor_builds"])
     result = dict(machine=machine_info(), steps=steps, repeat=repeat, settle=settle,
-                  offline_cache="off (cold compile)" if cold else "on (first step may load cached kernels)", cases=rows,
+                  offline_cache=("off (cold compile)" if cold or os.environ.get("TICEBOOM_KERNEL_CACHE", "0") != "1"
+                                 else "on (first step may load cached kernels)"), cases=rows,
                   lammps=lrows if lmp else note,
                   ratios=dict(disk_over_sphere=disk_sphere, ticeboom_sphere_over_lammps=vs_lammps),
                   physics_check=physics, paper_floe_steps_per_s=PAPER_FLOE_STEPS_PER_S,

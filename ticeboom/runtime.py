@@ -43,6 +43,20 @@ def kernel_cache_dir() -> str | None:
     return str(base / f"ticeboom-{h.hexdigest()[:12]}")
 
 
+def kernel_cache_options() -> dict:
+    """Taichi's offline kernel cache is off unless TICEBOOM_KERNEL_CACHE=1:
+    on this machine a run resumed with more pair slots differed from the
+    uninterrupted run whenever kernels came from the cache, and never with
+    it off (tests/test_reliability.py), so a cached kernel is not trusted by
+    default. Off costs the compile of each layout once per process (about 60 s
+    for a flume, 6 s with TICEBOOM_ADVANCED_OPT=0). When on, the cache is
+    kept per source version (kernel_cache_dir)."""
+    if os.environ.get("TICEBOOM_KERNEL_CACHE", "0") != "1":
+        return dict(offline_cache=False)
+    cache = kernel_cache_dir()
+    return dict(offline_cache=True, **({"offline_cache_file_path": cache} if cache else {}))
+
+
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
     """Initialise Taichi once (f64, fast_math off). arch: cpu (default), cuda, vulkan, metal,
     gpu; threads: CPU threads (default: all). Returns the arch in use.
@@ -57,9 +71,7 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
               **compile_options())
     if threads:
         kw["cpu_max_num_threads"] = int(threads)
-    cache = kernel_cache_dir()
-    if cache:
-        kw["offline_cache_file_path"] = cache
+    kw.update(kernel_cache_options())
     ti.init(**kw)
     got = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
     if arch not in ("cpu", "gpu") and got != arch:
