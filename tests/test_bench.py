@@ -114,11 +114,11 @@ def test_kernel_cache_folder_is_per_source_version(monkeypatch):
     assert runtime.kernel_cache_dir() is None
 
 
-def test_kernel_cache_is_off_unless_asked_for(monkeypatch):
+def test_kernel_cache_is_on_unless_turned_off(monkeypatch):
     from ticeboom import runtime
     monkeypatch.delenv("TICEBOOM_KERNEL_CACHE", raising=False)
-    assert runtime.kernel_cache_options() == {"offline_cache": False}
-    monkeypatch.setenv("TICEBOOM_KERNEL_CACHE", "1")
     monkeypatch.delenv("TI_OFFLINE_CACHE_FILE_PATH", raising=False)
     o = runtime.kernel_cache_options()
     assert o["offline_cache"] is True and "ticeboom-" in o["offline_cache_file_path"]
+    monkeypatch.setenv("TICEBOOM_KERNEL_CACHE", "0")
+    assert runtime.kernel_cache_options() == {"offline_cache": False}

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import h5py
@@ -238,13 +239,20 @@ def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, 
 
 
 @pytest.mark.xdist_group("tiny_reference")
-def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_path):
+def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_path, monkeypatch):
     """A run stopped by ContactOverflowError resumes with more pair slots:
     the lists are padded, and the run is the uninterrupted one, bit for bit.
     Fewer slots than the checkpoint's are refused."""
     p, ref, _ = reference
     out = tmp_path / "grow"
-    run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.2)
+    # stopped after 20 rows, whatever the machine's speed: with the wall clock
+    # (wall_limit=0.2 s) a fast machine stopped with floes in contact, a slow one
+    # before, so an encoding bug in the reverse lists failed only on some runs
+    calls = iter(range(10**6))
+    monkeypatch.setattr("ticeboom.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
+    first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
+    monkeypatch.undo()
+    assert first["stop_reason"].startswith("interrupted (wall limit)") and first["steps"] >= 1000   # 1800 when written
     with pytest.raises(SceneError, match=r"changed since it was written: numerics\.max_neighbours"):
         run_scene_file(p, out, {"numerics.max_neighbours": 24}, progress=False, render_final=False, resume=True)
     run_scene_file(p, out, {"numerics.max_neighbours": 40}, progress=False, render_final=False, resume=True)

@@ -136,3 +136,33 @@ def test_checkpoint_without_the_key_resumes_only_with_the_shortcut_off(tmp_path)
     now["numerics"]["reuse_distance"] = 0.0                 # --set numerics.reuse_distance=0
     arrays, host, step, t = read_checkpoint(tmp_path / "c.h5", now)
     assert step == 10 and set(arrays) == {"a"}
+
+
+def test_restore_into_more_pair_slots_continues_the_run_bit_for_bit():
+    # numerics.max_neighbours raised on resume (ContactOverflowError's advice):
+    # the pair-slot fields are padded and the reverse references, which encode
+    # (owner, slot) with the slot count, are re-encoded. Stopped between two
+    # rebuilds, with the rim contacts in compression, the run goes on as if uninterrupted
+    def row(max_neighbours):
+        sb = builder(dt=1e-3, eta=20.0, gravity=(-0.4, 0.0, -9.81), mu_wall=0.0, max_neighbours=max_neighbours)
+        sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
+        sb.add_plane((0, 0, 0), (1, 0, 0), "wall", name="end")
+        d = 2 * (R1 + R2)
+        sb.add_floes([[0.5 * d + k * (d + 2e-3), 0.0, R2] for k in range(8)], R1, R2)
+        return sb.build()
+
+    ref = row(8)
+    ref.advance(1500, loads=False)
+    arrays, host = ref.full_state()
+    assert ref.contact_count() >= 7 and (arrays["rev_count"] > 0).any()
+    ref.advance(1, loads=False)
+    assert ref.rebuild_count == host["rebuild_count"]          # the next step reads the restored lists
+    ref.advance(199, loads=False)
+    grown = row(12)
+    grown.restore(arrays, host)
+    grown.advance(200, loads=False)
+    a, b = ref.state(), grown.state()
+    for k in ("x", "v", "q", "w"):
+        assert np.array_equal(a[k], b[k]), k
+    ref.release()
+    grown.release()

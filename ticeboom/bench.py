@@ -233,7 +233,7 @@ def machine_info() -> dict:
 
 def _subprocess_case(kind, n, steps, settle, th, repeat=1, cold=False) -> dict:
     cmd = [sys.executable, "-m", "ticeboom.bench", kind, str(n), str(steps), str(settle), str(th), str(repeat)]
-    env = os.environ | {"TI_LOG_LEVEL": "warn"} | ({"TI_OFFLINE_CACHE": "0"} if cold else {})
+    env = os.environ | {"TI_LOG_LEVEL": "warn"} | ({"TI_OFFLINE_CACHE": "0", "TICEBOOM_KERNEL_CACHE": "0"} if cold else {})
     out = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if out.returncode != 0:
         raise RuntimeError(f"bench case {kind} n={n} threads={th} failed:\n{out.stderr[-2000:]}")
@@ -304,7 +304,7 @@ def main(args) -> int:
                             ke_rotation_ticeboom=s["ke_rotation"], ke_rotation_lammps=lr["ke_rotation"],
                             rebuilds_ticeboom=s["rebuilds"], neighbor_builds_lammps=lr["neighbor_builds"])
     result = dict(machine=machine_info(), steps=steps, repeat=repeat, settle=settle,
-                  offline_cache=("off (cold compile)" if cold or os.environ.get("TICEBOOM_KERNEL_CACHE", "0") != "1"
+                  offline_cache=("off (cold compile)" if cold or os.environ.get("TICEBOOM_KERNEL_CACHE", "1") == "0"
                                  else "on (first step may load cached kernels)"), cases=rows,
                   lammps=lrows if lmp else note,
                   ratios=dict(disk_over_sphere=disk_sphere, ticeboom_sphere_over_lammps=vs_lammps),

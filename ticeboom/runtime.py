@@ -44,14 +44,13 @@ def kernel_cache_dir() -> str | None:
 
 
 def kernel_cache_options() -> dict:
-    """Taichi's offline kernel cache is off unless TICEBOOM_KERNEL_CACHE=1:
-    on this machine a run resumed with more pair slots differed from the
-    uninterrupted run whenever kernels came from the cache, and never with
-    it off (tests/test_reliability.py), so a cached kernel is not trusted by
-    default. Off costs the compile of each layout once per process (about 60 s
-    for a flume, 6 s with TICEBOOM_ADVANCED_OPT=0). When on, the cache is
-    kept per source version (kernel_cache_dir)."""
-    if os.environ.get("TICEBOOM_KERNEL_CACHE", "0") != "1":
+    """Taichi's offline kernel cache, kept per source version
+    (kernel_cache_dir): on unless TICEBOOM_KERNEL_CACHE=0. A flume's kernels
+    then compile once per machine and version (about 60 s) instead of once
+    per process. (Session 6 turned it off by default, blaming it for a resume
+    that differed from the uninterrupted run; the cause was an encoding bug
+    in the reverse pair lists, fixed in Simulation.restore. docs/performance.md.)"""
+    if os.environ.get("TICEBOOM_KERNEL_CACHE", "1") == "0":
         return dict(offline_cache=False)
     cache = kernel_cache_dir()
     return dict(offline_cache=True, **({"offline_cache_file_path": cache} if cache else {}))
