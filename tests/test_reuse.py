@@ -66,10 +66,10 @@ def test_pairs_carried_together_keep_their_geometry():
         sim.release()
 
 
-def _row_against_a_wall(reuse):
+def _row_against_a_wall(reuse, **numerics):
     # eight floes in a row on a bed, pushed against the wall x = 0 by a tilted
     # gravity (frictionless bed and wall): rim-to-rim contacts in compression, at rest after settling
-    sb = builder(dt=1e-3, eta=20.0, gravity=(-0.4, 0.0, -9.81), mu_wall=0.0, reuse_distance=reuse)
+    sb = builder(dt=1e-3, eta=20.0, gravity=(-0.4, 0.0, -9.81), mu_wall=0.0, reuse_distance=reuse, **numerics)
     sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
     sb.add_plane((0, 0, 0), (1, 0, 0), "wall", name="end")
     d = 2 * (R1 + R2)
@@ -143,22 +143,14 @@ def test_restore_into_more_pair_slots_continues_the_run_bit_for_bit():
     # the pair-slot fields are padded and the reverse references, which encode
     # (owner, slot) with the slot count, are re-encoded. Stopped between two
     # rebuilds, with the rim contacts in compression, the run goes on as if uninterrupted
-    def row(max_neighbours):
-        sb = builder(dt=1e-3, eta=20.0, gravity=(-0.4, 0.0, -9.81), mu_wall=0.0, max_neighbours=max_neighbours)
-        sb.add_plane((0, 0, 0), (0, 0, 1), "wall", name="bed")
-        sb.add_plane((0, 0, 0), (1, 0, 0), "wall", name="end")
-        d = 2 * (R1 + R2)
-        sb.add_floes([[0.5 * d + k * (d + 2e-3), 0.0, R2] for k in range(8)], R1, R2)
-        return sb.build()
-
-    ref = row(8)
+    ref = _row_against_a_wall(REUSE, max_neighbours=8)
     ref.advance(1500, loads=False)
     arrays, host = ref.full_state()
     assert ref.contact_count() >= 7 and (arrays["rev_count"] > 0).any()
     ref.advance(1, loads=False)
     assert ref.rebuild_count == host["rebuild_count"]          # the next step reads the restored lists
     ref.advance(199, loads=False)
-    grown = row(12)
+    grown = _row_against_a_wall(REUSE, max_neighbours=12)
     grown.restore(arrays, host)
     grown.advance(200, loads=False)
     a, b = ref.state(), grown.state()

@@ -152,20 +152,30 @@ def _rim_eval2(c, u, v, R, th, cb, nb, Rb):
     st = ti.sin(th)
     p = c + R * (ct * u + st * v)
     dp = R * (-st * u + ct * v)
-    w = p - cb
-    z = w.dot(nb)
-    t = w - z * nb
-    tl = t.norm()
-    pn = nb.dot(dp)
-    r = z * nb
-    rp = pn * pn
-    if tl > Rb:
-        k = Rb / tl
-        r = r + (1.0 - k) * t
-        pt = t.dot(dp) / tl
-        dp2 = dp.norm_sqr()
-        rp = dp2 - k * (dp2 - pn * pn - pt * pt)
+    r, rp = _disk_residual(p - cb, nb, Rb, dp)
     return r.norm_sqr(), 2.0 * r.dot(dp), 2.0 * (rp + r.dot(c - p))
+
+
+@ti.func
+def _disk_residual(w, n, R, d):
+    """For a point at offset w from the centre of the disk (n, R): the
+    residual r = p - P(p) of its projection P onto the disk, and d . (I - J) d
+    for a direction d, J the Jacobian of P: over the face J = I - n n^T, so
+    d . (I - J) d = (n . d)^2; beyond the rim (in-plane offset |t| > R)
+    J = (R/|t|) (I - n n^T - t^ t^T)."""
+    z = w.dot(n)
+    t = w - z * n
+    tl = t.norm()
+    dn = n.dot(d)
+    r = z * n
+    h = dn * dn
+    if tl > R:
+        k = R / tl
+        r = r + (1.0 - k) * t
+        dt = t.dot(d) / tl
+        dd = d.norm_sqr()
+        h = dd - k * (dd - dn * dn - dt * dt)
+    return r, h
 
 
 @ti.func
@@ -181,25 +191,39 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, th, cb, nb, Rb):
     the former Illinois refinement: both locate the same root to 1e-13 rad."""
     for it in range(RIM_ITERS):
         g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
-        if d == 0.0:
-            break
-        if d > 0.0:
-            hi = th
-        else:
-            lo = th
-        tn = 0.5 * (lo + hi)
-        conv = 0
-        if dd > 0.0:
-            step = -d / dd
-            if ti.abs(step) < 1e-13:
-                conv = 1
-                tn = th + step
-            elif th + step > lo and th + step < hi:
-                tn = th + step
-        th = tn
-        if conv == 1 or hi - lo < 1e-13:
+        lo, hi, th, done = _newton_bracket_step(lo, hi, th, d, dd, 1e-13)
+        if done == 1:
             break
     return th
+
+
+@ti.func
+def _newton_bracket_step(lo, hi, x, d, dd, tol):
+    """One step of safeguarded Newton for a root of d(x) in [lo, hi] (d < 0
+    at lo, > 0 at hi), from x with slope d and curvature dd: the bracket
+    shrinks by the sign of d; a Newton step that leaves it, or dd <= 0,
+    becomes a bisection. Returns (lo, hi, next x, 1 when done: d = 0, a
+    Newton step below tol, or a bracket below tol)."""
+    done = 0
+    xn = x
+    if d == 0.0:
+        done = 1
+    else:
+        if d > 0.0:
+            hi = x
+        else:
+            lo = x
+        xn = 0.5 * (lo + hi)
+        if dd > 0.0:
+            step = -d / dd
+            if ti.abs(step) < tol:
+                done = 1
+                xn = x + step
+            elif x + step > lo and x + step < hi:
+                xn = x + step
+        if hi - lo < tol:
+            done = 1
+    return lo, hi, xn, done
 
 
 @ti.func
@@ -505,20 +529,7 @@ def _seg_eval2(s0, d, t, c, n, R):
     and g''/2 = d . (I - J) d, J the Jacobian of P: over the face
     J = I - n n^T, so g''/2 = (n . d)^2; beyond the rim (in-plane offset
     |w| > R) J = (R/|w|) (I - n n^T - w^ w^T)."""
-    p = s0 + t * d
-    u = p - c
-    z = u.dot(n)
-    w = u - z * n
-    wl = w.norm()
-    dn = d.dot(n)
-    r = z * n
-    h = dn * dn
-    if wl > R:
-        k = R / wl
-        r = r + (1.0 - k) * w
-        dw = w.dot(d) / wl
-        dd = d.norm_sqr()
-        h = dd - k * (dd - dn * dn - dw * dw)
+    r, h = _disk_residual(s0 + t * d - c, n, R, d)
     return r.dot(d), h
 
 
@@ -534,23 +545,8 @@ def _refine_segment(s0, d, c, n, R, lo, hi, glo, ghi, t):
     roughness cylinder beside a flat floe is a parabola, found in one step."""
     for it in range(SEG_ITERS):
         g, h = _seg_eval2(s0, d, t, c, n, R)
-        if g == 0.0:
-            break
-        if g > 0.0:
-            hi = t
-        else:
-            lo = t
-        tn = 0.5 * (lo + hi)
-        conv = 0
-        if h > 0.0:
-            step = -g / h
-            if ti.abs(step) < 1e-14:
-                conv = 1
-                tn = t + step
-            elif t + step > lo and t + step < hi:
-                tn = t + step
-        t = tn
-        if conv == 1 or hi - lo < 1e-14:
+        lo, hi, t, done = _newton_bracket_step(lo, hi, t, g, h, 1e-14)
+        if done == 1:
             break
     return t
 

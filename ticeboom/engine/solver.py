@@ -21,7 +21,7 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from . import contacts, motion, neighbours
+from . import contacts, motion, neighbours, water
 from .kinds import EdgeRule, RotationScheme
 
 
@@ -72,7 +72,7 @@ class Simulation:
 
     _pool: dict = {}                  # released simulations by layout key (see create)
     _NOT_LAYOUT = {"scene", "step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count",
-                   "_load_rows", "_key", "_tables"}
+                   "_key", "_tables"}
     _DATA_ARRAYS = {"_body_shape", "_col_start", "_col_items"}     # copied into fields: only their shapes matter
 
     def __init__(self, scene: SceneData):
@@ -164,7 +164,6 @@ class Simulation:
         self._exchanged = 0.0         # stored energy brought in by activated bodies minus taken out [J]
         self._fill()
         self.rebuild_count = 0
-        self._load_rows: list[np.ndarray] = []
         self._rebuild()
 
     # ---------------------------------------------------------------- fields
@@ -300,6 +299,7 @@ class Simulation:
         self.sec_area = ti.field(i64, shape=(2, ns))
         self.body_sec = ti.field(i32, shape=n)
         self.body_vis = ti.field(i32, shape=n)
+        self.body_sec_vx = ti.field(f64, shape=n)   # x-velocity at the force time, for the section sums
         self.body_shape = ti.field(i32, shape=n)
         self.body_volume = ti.field(f64, shape=n)
         self.body_e_buoy = ti.field(f64, shape=n)
@@ -412,6 +412,7 @@ class Simulation:
     _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
     _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
+    _TRANSIENT_FIELDS = ("body_sec_vx",)
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -424,19 +425,16 @@ class Simulation:
     @ti.kernel
     def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
         self.status[None] = 0
-        if ti.static(self.has_water):
-            ti.loop_config(serialize=True)
-            for k in range(self.n_sections):          # this step's section sums start empty
-                self.sec_cnt[parity, k] = 0
-                self.sec_vis[parity, k] = 0
-                self.sec_vx[parity, k] = 0
-                self.sec_area[parity, k] = 0
         for i in range(self.n):
             if self.body_active[i] == 1:
                 contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, tethers, water
         for i in range(self.n):
             if self.body_active[i] == 1:
                 motion.move_body(self, i)                 # stage 2: integrate
+        if ti.static(self.has_water):
+            ti.loop_config(serialize=True)
+            for _ in range(1):                            # one serial task: its inner loops stay serial
+                water.section_sums(self, parity)          # stage 3: Eq. 4's section sums for the next step
         return self.status[None]
 
     @ti.kernel
@@ -684,6 +682,9 @@ class Simulation:
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
         arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS}
+        for k in self._TRANSIENT_FIELDS:       # written and read within one step: absent from older checkpoints
+            if k not in arrays and k in fields:
+                arrays[k] = fields[k].to_numpy()
         missing = set(fields) - set(arrays)
         missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
         if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh

@@ -5,7 +5,8 @@ surface z = 0, flat (no slope, no porous flow, as in the paper).
 Evaluated in stage 1 for each floe, so a step stays two parallel loops.
 Eq. 4 needs section sums over all floes (mean ice x-velocity, floes visible
 from the bed); a floe's share at step n uses the sums gathered in step n-1
-(double buffer, integer fixed-point atomics: exact, order independent), and
+(double buffer, summed in integer fixed point after the step's parallel
+loops: exact, order independent), and
 the share goes to the floes that were visible then, so the section's total
 drag is exactly Eq. 4.
 """
@@ -94,6 +95,28 @@ def covers_below(s: ti.template(), j, x) -> ti.i32:
 
 
 @ti.func
+def section_sums(s: ti.template(), parity):
+    """The section sums of this step (read by the next), from what each floe
+    recorded in stage 1: floes, visible floes, x-velocity and visible area
+    per section. One serial pass after the two parallel loops, in integer
+    fixed point (exact); shared atomics from both threads cost more here."""
+    for k in range(s.n_sections):
+        s.sec_cnt[parity, k] = 0
+        s.sec_vis[parity, k] = 0
+        s.sec_vx[parity, k] = 0
+        s.sec_area[parity, k] = 0
+    for i in range(s.n):
+        k = s.body_sec[i]
+        if s.body_active[i] == 1 and k >= 0:
+            s.sec_cnt[parity, k] += 1
+            s.sec_vx[parity, k] += ti.cast(s.body_sec_vx[i] * FIX, ti.i64)
+            if s.body_vis[i] == 1:
+                R = s.body_R1[i] + s.body_R2[i]
+                s.sec_vis[parity, k] += 1
+                s.sec_area[parity, k] += ti.cast(math.pi * R * R * FIX, ti.i64)
+
+
+@ti.func
 def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
     """Water on floe i: (buoyancy force, its moment, drag force, drag moment),
     world frame. v, w_world: velocities at the force time. Also records the
@@ -157,12 +180,8 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
     vis = 0
     if k >= 0:
         vis = visible_from_bed(s, i, x)
-        ti.atomic_add(s.sec_cnt[parity, k], 1)
-        ti.atomic_add(s.sec_vx[parity, k], ti.cast(v[0] * FIX, ti.i64))
-        if vis == 1:
-            ti.atomic_add(s.sec_vis[parity, k], 1)
-            ti.atomic_add(s.sec_area[parity, k], ti.cast(A * FIX, ti.i64))
     s.body_sec[i] = k
     s.body_vis[i] = vis
+    s.body_sec_vx[i] = v[0]                       # summed by section_sums at the end of the step
     s.body_e_buoy[i] = u_buoy
     return fbuo, tbuo, f, t
