@@ -122,3 +122,13 @@ def test_kernel_cache_is_on_unless_turned_off(monkeypatch):
     assert o["offline_cache"] is True and "ticeboom-" in o["offline_cache_file_path"]
     monkeypatch.setenv("TICEBOOM_KERNEL_CACHE", "0")
     assert runtime.kernel_cache_options() == {"offline_cache": False}
+
+
+def test_thread_scaling_reports_speedups_measured_in_one_run():
+    from ticeboom.bench import SCALING_WORK, scaling
+    r = scaling((1, 2), launches=3)                # each thread count in its own process
+    assert [c["threads"] for c in r["cases"]] == [1, 2]
+    assert set(r["speedup"]["1"]) == {str(m) for m in SCALING_WORK}
+    assert all(v == 1.0 for v in r["speedup"]["1"].values())
+    assert all(0.0 < v < 4.0 for v in r["speedup"]["2"].values())
+    assert r["machine"]["cpu_count"] >= 1

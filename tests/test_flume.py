@@ -194,6 +194,8 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
         assert abs(s["barrier_force_N"]) < 1e-9
         assert s["energy_balance_error"] < 0.02
         assert 0.01 < s["H2_m"] < 0.06 and s["length_m"] > 1.0
+        # a boom that holds floats at its rest height: ice riding under it would lift it
+        assert abs(s["boom_heave_m"]) < 0.003 and s["boom_heave_max_m"] < 0.01, s
     share = lambda s: s["wall_force_N"] / (s["wall_force_N"] + s["boom_force_N"])  # noqa: E731
     # rough walls take a much larger share of the load than smooth ones, and
     # with smooth walls the boom carries more than the walls (as in Table 4).
@@ -209,6 +211,7 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
     with h5py.File(d_rough / "run.h5") as f:
         assert f["series/time"].shape[0] == f["series/boom_force"].shape[0] > 10
         assert f["series/boom_force"].attrs["units"] == "N"
+        assert f["series/boom_heave"].attrs["units"] == "m" and np.isfinite(f["series/boom_heave"][()]).all()
         labels = [f["snapshots"][k].attrs["label"] for k in f["snapshots"]]
         assert "end of phase 1" in labels and labels[-1] == "end of run"
         last = f["snapshots"][sorted(f["snapshots"])[-1]]

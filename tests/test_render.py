@@ -9,7 +9,7 @@ import pytest
 from ticeboom import render
 from ticeboom.builder import quaternion_from_z
 from ticeboom.errors import SceneError
-from ticeboom.output import RunWriter
+from ticeboom.output import SERIES, VECTORS, RunWriter
 
 LENGTH, WIDTH, DEPTH, BOOM_X = 4.0, 1.0, 0.2, 3.0
 FR1, FR2 = 0.08, 0.01                   # floe core radius, half-thickness [m]
@@ -240,3 +240,23 @@ def test_camera_override_and_cut_away_side(run_dir):
     assert render._cut_side(render.view_camera("fig3", scene, size), scene) == "high"
     assert render._cut_side(render.view_camera("plan", scene, size), scene) is None
     assert render.view_camera("plan", scene, size, x_window=(1.0, 2.0)).x_window == (1.0, 2.0)
+
+
+def test_continued_file_without_a_newer_series_gets_it_filled_with_nan(tmp_path):
+    # a run.h5 written before a series existed (here boom_heave), continued
+    # from its checkpoint: the series is added, NaN for the rows it lacks
+    path = tmp_path / "run.h5"
+    _write_run(path)
+    row = {k: 1.0 for k in SERIES} | {k: np.ones(3) for k in VECTORS}
+    w = RunWriter.reopen(path, 0, N_SNAPS)
+    w.add_row({k: v for k, v in row.items() if k != "boom_heave"})
+    w.flush()
+    with h5py.File(path, "a") as f:
+        del f["series/boom_heave"]
+    w = RunWriter.reopen(path, 1, N_SNAPS)
+    w.add_row(row)
+    w.close()
+    with h5py.File(path, "r") as f:
+        h = f["series/boom_heave"][()]
+        assert f["series/time"].shape == (2,) and f["series/boom_heave"].attrs["units"] == "m"
+        assert np.isnan(h[0]) and h[1] == 1.0

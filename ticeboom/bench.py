@@ -21,6 +21,10 @@ the quick rough flume (scenes/quick_rough.toml) with its prefilled floes.
 K=V ...]` profiles a real run from its checkpoint (the full paper cases are
 only worth profiling mid-run): INTERVALS series intervals per reuse
 distance (numerics.reuse_distance, 0 = off), each in its own process.
+
+`python -m ticeboom.bench scaling [THREADS ...]` times an embarrassingly
+parallel Taichi kernel on each thread count: the speed-up the machine and
+Taichi's thread pool allow at all, to read the engine's own scaling against.
 """
 from __future__ import annotations
 
@@ -215,6 +219,58 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+# ---------------------------------------------------------------- thread scaling
+SCALING_WORK = (10, 100, 1000)       # sin() per item: about 0.8, 6 and 50 ms a launch on 1 thread here
+
+
+def scaling_case(threads: int, n: int = 4000, launches: int = 100) -> dict:
+    """Wall time per launch [us] of an embarrassingly parallel kernel (n
+    independent items, each `m` sin() calls, m in SCALING_WORK) on
+    `threads` Taichi CPU threads: what the machine and Taichi's thread
+    pool give, with no memory traffic, atomics or imbalance of ours."""
+    import taichi as ti
+    ti.init(arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=ti.f64, log_level=ti.WARN,
+            offline_cache=False)
+    a = ti.field(ti.f64, shape=n)
+    work_per_item = ti.field(ti.i32, shape=())     # a field, not an argument: this module's annotations are strings
+
+    @ti.kernel
+    def work():
+        for i in range(n):
+            acc = 0.0
+            for k in range(work_per_item[None]):
+                acc += ti.sin(i * 1e-3 + k * 1e-3)
+            a[i] = acc
+
+    out = {}
+    for m in SCALING_WORK:
+        work_per_item[None] = m
+        work()
+        ti.sync()
+        t0 = time.perf_counter()
+        for _ in range(launches):
+            work()
+        ti.sync()
+        out[str(m)] = 1e6 * (time.perf_counter() - t0) / launches
+    return dict(threads=int(threads), us_per_launch=out)
+
+
+def scaling(threads=(1, 2), launches: int = 100) -> dict:
+    """scaling_case for each thread count (each in its own process, one
+    after the other) and the speed-up over the first, measured in this run."""
+    rows = []
+    for th in threads:
+        cmd = [sys.executable, "-c", "import json, sys; from ticeboom.bench import scaling_case; "
+               "print(json.dumps(scaling_case(int(sys.argv[1]), launches=int(sys.argv[2]))))", str(th), str(launches)]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode:
+            raise RuntimeError(p.stderr[-2000:])
+        rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    base = rows[0]["us_per_launch"]
+    return dict(machine=machine_info(), cases=rows,
+                speedup={str(r["threads"]): {m: base[m] / r["us_per_launch"][m] for m in base} for r in rows})
+
+
 # ---------------------------------------------------------------- driver
 def machine_info() -> dict:
     cpu = "unknown"
@@ -367,6 +423,7 @@ _USAGE = """usage (developer entry points; the user command is `ticeboom bench`)
   python -m ticeboom.bench table BENCH.json
   python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set KEY=VALUE ...]
   python -m ticeboom.bench profile KIND N STEPS SETTLE THREADS
+  python -m ticeboom.bench scaling [THREADS ...]                     (default 1 2)
   python -m ticeboom.bench KIND N STEPS SETTLE THREADS [REPEAT]     (KIND: disk | sphere)"""
 
 
@@ -379,7 +436,9 @@ def _main(argv):
     if argv[0] == "profile-run" and len([a for i, a in enumerate(argv[1:]) if a != "--set"
                                          and (i == 0 or argv[i] != "--set")]) < 4:
         sys.exit(f"profile-run: expected SCENE RUN_DIR INTERVALS REUSE...\n{_USAGE}")
-    if argv[0] not in ("table", "profile", "profile-run") and (argv[0] not in ("disk", "sphere")
+    if argv[0] == "scaling" and not all(a.isdigit() and int(a) > 0 for a in argv[1:]):
+        sys.exit(f"scaling: thread counts are positive integers, got {argv[1:]}\n{_USAGE}")
+    if argv[0] not in ("table", "profile", "profile-run", "scaling") and (argv[0] not in ("disk", "sphere")
                                                                 or len(argv) not in (5, 6)):
         sys.exit(_USAGE)
 
@@ -389,6 +448,9 @@ if __name__ == "__main__":
     if sys.argv[1] == "table":
         with open(sys.argv[2]) as f:
             print(markdown(json.load(f)))
+        sys.exit(0)
+    if sys.argv[1] == "scaling":
+        print(json.dumps(scaling(tuple(int(a) for a in sys.argv[2:]) or (1, 2)), indent=1))
         sys.exit(0)
     if sys.argv[1] == "profile-run":
         # python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set K=V ...]

@@ -43,6 +43,7 @@ class FlumeLayout:
     R2: float
     zc_floe: float                 # floating centre height of a flat floe [m]
     boom_apex_x: float             # downstream-most point of the boom at rest [m]
+    boom_z_rest: float             # height of the logs' axes floating at rest [m] (boom heave is from here)
     link_rest: np.ndarray          # rest lengths of the cable links [m]
 
 
@@ -153,7 +154,7 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     sb.set_domain((-0.3, -0.1, -depth - 0.02), (L + 0.5, w + 0.1, 0.2))
     layout = FlumeLayout(floes=floes, boom=np.array(boom), prefilled=len(pre), wall_names=walls,
                          anchor_names=["anchor_left", "anchor_right"], R1=R1, R2=R2, zc_floe=zc,
-                         boom_apex_x=apex, link_rest=np.array(rest))
+                         boom_apex_x=apex, boom_z_rest=float(zb), link_rest=np.array(rest))
     return sb, layout
 
 

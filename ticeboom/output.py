@@ -13,7 +13,9 @@ Layout (units in each dataset's `units` attribute):
                            boom_force, wall_force, barrier_force, drag_force [N]
                            (x components), anchor_left, anchor_right (3) [N],
                            floes_active, floes_passed, mean_speed [m/s],
-                           cover_edge, cover_length [m], energy_balance_error [-]
+                           cover_edge, cover_length [m], energy_balance_error [-],
+                           boom_heave [m] (highest log above its rest height;
+                           NaN in rows written by a version without it)
     /snapshots/NNNNN/      attrs time [s], phase, label; x (n, 3) [m],
                            q (n, 4), v (n, 3) [m/s], active (n,); "key"
                            snapshots (end of Phase 1, end of run) also hold
@@ -41,8 +43,22 @@ from .errors import OutputError
 
 SERIES = {"time": "s", "phase": "-", "boom_force": "N", "wall_force": "N", "barrier_force": "N",
           "drag_force": "N", "floes_active": "-", "floes_passed": "-", "mean_speed": "m/s",
-          "cover_edge": "m", "cover_length": "m", "energy_balance_error": "-"}
+          "cover_edge": "m", "cover_length": "m", "energy_balance_error": "-", "boom_heave": "m"}
 VECTORS = {"anchor_left": "N", "anchor_right": "N"}
+
+
+_MISSING = (np.nan, np.full(3, np.nan))       # a row without the key (from a checkpoint of older code)
+
+
+def _add_series(f, rows: int):
+    """Create the series datasets f lacks, `rows` rows of NaN."""
+    for k, unit in [*SERIES.items(), *VECTORS.items()]:
+        if f"series/{k}" in f:
+            continue
+        shape = (rows, 3) if k in VECTORS else (rows,)
+        d = f.create_dataset(f"series/{k}", shape=shape, maxshape=(None,) + shape[1:], dtype="f8",
+                             chunks=(1024,) + shape[1:], fillvalue=np.nan)
+        d.attrs["units"] = unit
 
 
 class RunWriter:
@@ -76,11 +92,7 @@ class RunWriter:
                 else:
                     g.create_dataset(k, data=np.asarray(v))
             g.attrs.update(scene_attrs)
-            for k, unit in [*SERIES.items(), *VECTORS.items()]:
-                shape = (0, 3) if k in VECTORS else (0,)
-                d = f.create_dataset(f"series/{k}", shape=shape, maxshape=(None,) + shape[1:], dtype="f8",
-                                     chunks=(1024,) + shape[1:])
-                d.attrs["units"] = unit
+            _add_series(f, 0)
         self.last_flush = time.perf_counter()
 
     @classmethod
@@ -99,6 +111,7 @@ class RunWriter:
                         raise OutputError(f"{path} holds {f['series'][k].shape[0]} series rows, fewer than "
                                           f"the {rows} of the checkpoint: it is not this run's record")
                     f["series"][k].resize(rows, axis=0)
+                _add_series(f, rows)         # a series this version records and the file's writer did not
                 for k in list(f.get("snapshots", {})):
                     if int(k) >= snaps:
                         del f["snapshots"][k]
@@ -147,7 +160,7 @@ class RunWriter:
             for k in [*SERIES, *VECTORS]:
                 d = f[f"series/{k}"]
                 d.resize(n, axis=0)
-                d[self.rows:n] = np.array([r[k] for r in self.pending], dtype="f8")
+                d[self.rows:n] = np.array([r.get(k, _MISSING[k in VECTORS]) for r in self.pending], dtype="f8")
         self.rows = n
         self.pending = []
         self.last_flush = time.perf_counter()

@@ -373,7 +373,8 @@ class FlumeRun:
         drag = float(sim.body_f_drag.to_numpy()[act, 0].sum())
         row = dict(time=t, phase=st.phase, drag_force=drag, floes_active=int(act.sum()),                # record
                    floes_passed=st.passed, mean_speed=speed, cover_edge=ext.edge_x,
-                   cover_length=ext.length_m, energy_balance_error=e.balance_error, **F)
+                   cover_length=ext.length_m, energy_balance_error=e.balance_error,
+                   boom_heave=self.boom_heave(x), **F)
         self.writer.add_row(row)
         st.rows.append(row)
         if t >= st.next_snapshot - 1e-9:
@@ -381,6 +382,12 @@ class FlumeRun:
             st.next_snapshot += c.output.snapshot_interval
         self._progress(t, st.t_max, int(act.sum()))
         return self.decide(t, x, act, ext, speed, s)
+
+    def boom_heave(self, x) -> float:
+        """Highest rise of a log's axis above its floating rest height [m]:
+        ice riding under the boom lifts it (a log 14 mm up is out of the water)."""
+        b = self.layout.boom
+        return float((x[b, 2] - self.layout.boom_z_rest).max()) if len(b) else float("nan")
 
     def decide(self, t, x, act, ext, speed, s) -> str:
         """Phase change or stop (module docstring). Returns the stop reason or ""."""
@@ -454,11 +461,13 @@ class FlumeRun:
         rows = st.rows
         t = np.array([r["time"] for r in rows])
         last = t >= t[-1] - c.run.average + 1e-9
-        mean = lambda k: float(np.mean([r[k] for r, keep in zip(rows, last) if keep]))  # noqa: E731
+        mean = lambda k: float(np.mean([r.get(k, np.nan) for r, keep in zip(rows, last) if keep]))  # noqa: E731
         boom, wall, drag = mean("boom_force"), mean("wall_force"), mean("drag_force")
         barrier, other = mean("barrier_force"), mean("other_force")
         e = sim.energy()
         held = st.phase == 2 and st.passed < c.run.fail_fraction * st.fed
+        heave = np.array([r.get("boom_heave", np.nan) for r in rows if r["phase"] == 2])
+        heave_max = float(np.nanmax(heave)) if np.isfinite(heave).any() else float("nan")
         summary = dict(
             scene=c.name, seed=c.seed, walls=c.channel.walls,
             cd1=c.water.cd1, vw1_m_s=c.water.vw1, cd2=c.water.cd2, vw2_m_s=c.water.vw2,
@@ -473,7 +482,7 @@ class FlumeRun:
             boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
             energy_balance_error=e.balance_error, sim_time_s=sim.time,
             wall_time_s=st.wall_before + time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
-            rebuilds=sim.rebuild_count)
+            rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max)
         self.writer.close(summary, complete)
         tmp = self.out / "summary.json.tmp"                # written last, atomically: its presence means done
         tmp.write_text(json.dumps(summary, indent=1))
