@@ -314,7 +314,10 @@ def test_table_lookup_accuracy(table):
 
 def test_table_cache_and_flat_layout(table):
     assert bt.get_table(R1P, R2P) is table
-    assert bt.get_table(R1P + 1e-15, R2P) is table          # rounded key
+    # exact key: a radius 1e-15 m off gets its own table (the same to rounding),
+    # so a run never depends on which tables its process built before
+    other = bt.get_table(R1P + 1e-15, R2P)
+    assert other is not table and np.allclose(other.volume, table.volume, rtol=1e-9, atol=1e-18)
     small = bt.get_table(R1P, R2P, n_depth=21, n_tilt=5)
     assert small is not table and small is bt.get_table(R1P, R2P, n_depth=21, n_tilt=5)
     assert small.shape == (21, 5)
@@ -637,7 +640,7 @@ def test_capsule_table_grid_cache_and_clamping(capsule_table):
     assert c == pytest.approx(tab.b_n[i, j], rel=1e-12)
     # cache: same object, separate from the floe tables, small grids work
     assert bt.get_capsule_table(LC, RC) is tab
-    assert bt.get_capsule_table(LC + 1e-15, RC) is tab
+    assert bt.get_capsule_table(LC + 1e-15, RC) is not tab     # exact key (see get_table)
     small = bt.get_capsule_table(LC, RC, n_depth=21, n_tilt=5)
     assert small is not tab and small.shape == (21, 5)
     assert bt.get_table(LC, RC, n_depth=21, n_tilt=5) is not small   # a floe, not a log

@@ -60,9 +60,12 @@ def _same(a: dict, b: dict):
     balance error: once (session 5, a fresh-clone CI run) a sweep worker's
     run and the same run in the test process agreed in every value but that
     one, which differed by 5.6e-12 relative (2.794603806727e-4 against
-    ...6743e-4, the same in two fresh-clone runs). The cause is not found
-    (it is not the compile options, nor the reuse of a pooled simulation:
-    both were checked), so that value is compared to 1e-10 relative."""
+    ...6743e-4, the same in two fresh-clone runs). Session 7 found a cause
+    that fits: a buoyancy table taken from the in-process cache under a
+    rounded key (buoyancy_tables._key), built from a log length 3e-17 m off
+    when another test had asked first; it made the boom heave differ by
+    2e-10 relative, and keys are exact now. Until a fresh clone shows the
+    energy error exact too, that value keeps its 1e-10 tolerance."""
     assert set(a) == set(b)
     for k in a:
         if k == "wall_time_s":

@@ -526,18 +526,22 @@ _CACHE: dict[tuple, BuoyancyTable] = {}
 
 
 def _key(R1, R2, n_depth, n_tilt, margin, n_quad) -> tuple:
+    # exact values: with keys rounded to 1e-12 m, a flume log's table (asked
+    # for with L = 0.1385) was the one another caller had built for
+    # L = 0.13849999999999998 when that came first, so a run's result
+    # depended on what its process had built before (tests/test_sweep.py:
+    # a sweep worker against the test process, 2e-10 apart in the boom heave)
     R = R1 + R2
     m = 0.02 * R if margin is None else margin
-    return (round(float(R1), 12), round(float(R2), 12), int(n_depth), int(n_tilt),
-            round(float(m), 12), int(n_quad))
+    return (float(R1), float(R2), int(n_depth), int(n_tilt), float(m), int(n_quad))
 
 
 def get_table(R1: float, R2: float, n_depth: int = 321, n_tilt: int = 91,
               margin: float | None = None, n_quad: int = DEFAULT_N_QUAD) -> BuoyancyTable:
     """Cached ``BuoyancyTable.build``: the same object for the same shape and grid.
 
-    Keyed by ``(R1, R2, margin)`` rounded to 1e-12 m and the integer grid
-    sizes; in-process only (no disk cache).  Treat the result as read-only.
+    Keyed by the exact ``(R1, R2, margin)`` and the integer grid sizes, so a
+    table depends only on its own inputs; in-process only (no disk cache).  Treat the result as read-only.
     """
     key = _key(R1, R2, n_depth, n_tilt, margin, n_quad)
     tab = _CACHE.get(key)
@@ -915,7 +919,7 @@ def get_capsule_table(L: float, r: float, n_depth: int = CAPSULE_N_DEPTH,
                       n_quad: int = DEFAULT_N_QUAD) -> CapsuleTable:
     """Cached ``CapsuleTable.build``: the same object for the same shape and grid.
 
-    Keyed like ``get_table`` (``L``, ``r``, margin rounded to 1e-12 m, grid
+    Keyed like ``get_table`` (the exact ``L``, ``r``, margin and the grid
     sizes), in the same in-process cache (``clear_table_cache`` empties both).
     Treat the result as read-only.
     """

@@ -174,7 +174,7 @@ class Simulation:
         sc = self.scene
         shapes, self._body_shape = {}, np.full(self.n, -1, np.int32)
         for i in range(self.n):
-            key = (int(sc.kind[i]), round(float(sc.R1[i]), 12), round(float(sc.R2[i]), 12))
+            key = (int(sc.kind[i]), float(sc.R1[i]), float(sc.R2[i]))    # each table from its own exact shape
             self._body_shape[i] = shapes.setdefault(key, len(shapes))
         return [get_table(a, b) if k == 0 else get_capsule_table(a, b) for (k, a, b) in shapes]
 
