@@ -6,6 +6,8 @@ One step is one kernel launch with two parallel loops:
                                       static segments and planes; static loads
     stage 2  motion.move_body         gather forces in fixed order, integrate,
                                       flag list rebuild / instability
+    stage 3  water.section_sums       (scenes with water) one serial pass: Eq. 4's
+                                      section sums for the next step
 
 and, only when some body moved half the skin, the list rebuild
 (neighbours.*: save old lists, grid count, prefix sum, scatter, build lists,
