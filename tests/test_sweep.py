@@ -56,16 +56,13 @@ def _write(d: Path, sweep: str = SWEEP) -> Path:
 
 
 def _same(a: dict, b: dict):
-    """Equal summaries, bit for bit, apart from the wall time and the energy
-    balance error: once (session 5, a fresh-clone CI run) a sweep worker's
-    run and the same run in the test process agreed in every value but that
-    one, which differed by 5.6e-12 relative (2.794603806727e-4 against
-    ...6743e-4, the same in two fresh-clone runs). Session 7 found a cause
-    that fits: a buoyancy table taken from the in-process cache under a
-    rounded key (buoyancy_tables._key), built from a log length 3e-17 m off
-    when another test had asked first; it made the boom heave differ by
-    2e-10 relative, and keys are exact now. Until a fresh clone shows the
-    energy error exact too, that value keeps its 1e-10 tolerance."""
+    """Equal summaries, bit for bit, apart from the wall time. (Sessions 5
+    and 7 saw a sweep worker's run and the same run in the test process
+    differ by 1e-11 to 1e-10 relative in the energy balance error and the
+    boom heave: the in-process run had taken a log's buoyancy table from the
+    cache under a rounded key, built by another test for a length 3e-17 m
+    off. Keys are exact now; running the capsule-table test first reproduced
+    it, and now gives equal values.)"""
     assert set(a) == set(b)
     for k in a:
         if k == "wall_time_s":
@@ -73,8 +70,6 @@ def _same(a: dict, b: dict):
         x, y = a[k], b[k]
         if isinstance(x, float) and math.isnan(x):
             assert isinstance(y, float) and math.isnan(y), k
-        elif k == "energy_balance_error":
-            assert x == pytest.approx(y, rel=1e-10, abs=1e-300), (k, x, y)
         else:
             assert x == y, (k, x, y)
 
