@@ -385,7 +385,8 @@ class FlumeRun:
 
     def boom_heave(self, x) -> float:
         """Highest rise of a log's axis above its floating rest height [m]:
-        ice riding under the boom lifts it (a log 14 mm up is out of the water)."""
+        ice riding under the boom lifts it (a 28 mm log at 550 kg/m^3 floats 15.1 mm
+        deep: 15 mm up it is out of the water)."""
         b = self.layout.boom
         return float((x[b, 2] - self.layout.boom_z_rest).max()) if len(b) else float("nan")
 

@@ -24,12 +24,10 @@ def compile_options() -> dict:
 
 def kernel_cache_dir() -> str | None:
     """Taichi's offline kernel cache, one folder per version of this
-    package's source: ~/.cache/taichi/ticeboom-<hash of ticeboom/*.py>.
-    Taichi's own cache key missed a change of the engine's functions on this
-    machine (a kernel cached by an earlier version of the code was loaded,
-    so a resumed run differed from the uninterrupted one); a folder per
-    source version makes that impossible. None (Taichi's default) when the
-    user sets TI_OFFLINE_CACHE_FILE_PATH."""
+    package's source: ~/.cache/taichi/ticeboom-<hash of ticeboom/*.py>, so a
+    kernel compiled from other code is never loaded, whatever Taichi's own
+    cache key covers. None (Taichi's default) when the user sets
+    TI_OFFLINE_CACHE_FILE_PATH."""
     if os.environ.get("TI_OFFLINE_CACHE_FILE_PATH"):
         return None
     import hashlib

@@ -526,9 +526,7 @@ def _seg_slope(s0, d, t, c, n, R):
 def _seg_eval2(s0, d, t, c, n, R):
     """Half the first and second derivatives of g(t) = |p - P(p)|^2 along
     p = s0 + t d (P: projection onto the disk): g'/2 = r . d with r = p - P(p)
-    and g''/2 = d . (I - J) d, J the Jacobian of P: over the face
-    J = I - n n^T, so g''/2 = (n . d)^2; beyond the rim (in-plane offset
-    |w| > R) J = (R/|w|) (I - n n^T - w^ w^T)."""
+    and g''/2 = d . (I - J) d, J the Jacobian of P (_disk_residual)."""
     r, h = _disk_residual(s0 + t * d - c, n, R, d)
     return r.dot(d), h
 

@@ -701,7 +701,7 @@ class Simulation:
                 # pair count are unused (the next rebuild fills them), so the
                 # lists, their history and their shortcut data are kept and padded
                 if k == "rev_ref":         # owner * slots + slot (neighbours.build_lists): re-encode
-                    a = np.where(a >= 0, (a // a.shape[1]) * shape[1] + a % a.shape[1], a).astype(a.dtype)
+                    a = (a // a.shape[1]) * shape[1] + a % a.shape[1]
                 arrays[k] = np.pad(a, [(0, b - c) for b, c in zip(shape, a.shape)])
             elif a.shape != shape:
                 raise SceneError(f"checkpoint.{k}", a.shape,

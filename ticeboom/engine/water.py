@@ -99,7 +99,8 @@ def section_sums(s: ti.template(), parity):
     """The section sums of this step (read by the next), from what each floe
     recorded in stage 1: floes, visible floes, x-velocity and visible area
     per section. One serial pass after the two parallel loops, in integer
-    fixed point (exact); shared atomics from both threads cost more here."""
+    fixed point (exact), instead of shared atomics from every floe (measured
+    the same speed within noise on a flume checkpoint, docs/performance.md)."""
     for k in range(s.n_sections):
         s.sec_cnt[parity, k] = 0
         s.sec_vis[parity, k] = 0
