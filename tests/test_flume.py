@@ -50,6 +50,7 @@ def test_every_scene_file_loads_and_matches_its_name():
     ({"channel": {"boom_x": 40.0}}, "channel.barrier_upstream"),
     ({"channel": {"cover_upstream": 3.0}}, "channel.cover_upstream"),
     ({"numerics": {"dt": float("nan")}}, "numerics.dt"),
+    ({"friction": {"edge_rule": "any"}}, "friction.edge_rule"),
 ])
 def test_bad_scene_values_name_the_field(d, field):
     with pytest.raises(SceneError) as e:
@@ -226,6 +227,14 @@ def test_build_flume_counts_walls_and_cylinders():
     assert n_cyl > 2 * int(6.0 / 0.21) - 12 and lay.prefilled > 80
     sb2, lay2 = build_flume(case_from_dict(short_flume("smooth")))
     assert lay2.wall_names == ["wall_left", "wall_right"]
+
+
+def test_scene_file_edge_rule_reaches_the_contact_law():
+    from ticeboom import EdgeRule
+    d = short_flume("smooth")
+    assert build_flume(case_from_dict(d))[0].contact.edge_rule == EdgeRule.BOTH        # SPEC's reading
+    d["friction"] = {"edge_rule": "either"}
+    assert build_flume(case_from_dict(d))[0].contact.edge_rule == EdgeRule.EITHER
 
 
 def test_section_force_counts_only_contacts_that_cross_the_section():

@@ -25,7 +25,7 @@ import numpy as np
 
 from .buoyancy_tables import draft_capsule_horizontal, draft_flat
 from .builder import ContactParams, Numerics, SceneBuilder
-from .engine.kinds import RotationScheme
+from .engine.kinds import EdgeRule, RotationScheme
 from .errors import SceneError
 from .materials import RHO_ICE, RHO_WATER, Friction, add_paper_materials
 from .scenefile import Case
@@ -92,7 +92,7 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
                    check_stability=case.numerics.check_dt,
                    rotation=RotationScheme[case.numerics.rotation.upper()],
                    reuse_distance=case.numerics.reuse_distance)
-    sb = SceneBuilder(contact=ContactParams(), numerics=num)
+    sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.friction.edge_rule.upper()]), numerics=num)
     fr = case.friction
     add_paper_materials(sb, Friction(ice_flat=fr.ice_flat, ice_edge=fr.ice_edge, boom=fr.boom,
                                      wall=case.wall_friction), boom_density=bm.density)

@@ -67,11 +67,17 @@ class Ice:
 
 @dataclass(frozen=True)
 class FrictionTable:
-    """Coulomb coefficients [-] (Table 3). wall < 0: 1.0 rough, 0.1 smooth."""
+    """Coulomb coefficients [-] (Table 3). wall < 0: 1.0 rough, 0.1 smooth.
+
+    edge_rule: when ice_edge applies to an ice/ice contact: "both" (both
+    closest points on a rim, SPEC's reading) or "either" (a rim of either
+    floe: edge-on-face contacts, the rafting ones, get ice_edge too).
+    """
     ice_flat: float = 0.35
     ice_edge: float = 0.9
     boom: float = 0.9
     wall: float = -1.0
+    edge_rule: str = "both"
 
 
 @dataclass(frozen=True)
@@ -168,7 +174,8 @@ TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTa
 
 # (test, what is allowed); keys not listed must be > 0
 CHOICES = {"channel.walls": ("rough", "smooth"), "water.area": ("section", "covered"),
-           "feed.start": ("feed", "prefill"), "numerics.rotation": ("walton_braun", "exponential")}
+           "feed.start": ("feed", "prefill"), "numerics.rotation": ("walton_braun", "exponential"),
+           "friction.edge_rule": ("both", "either")}
 RULES = {
     "channel.cylinder_top": (lambda v: v >= 0, ">= 0 m"),
     "water.cd1": (lambda v: v >= 0, ">= 0"), "water.cd2": (lambda v: v >= 0, ">= 0"),
