@@ -8,7 +8,7 @@ import taichi as ti
 from .errors import SceneError
 
 _ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gpu": "gpu"}
-_state = {"arch": None}
+_state = {"arch": None, "threads": None}
 
 
 def compile_options() -> dict:
@@ -74,4 +74,16 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
     if arch not in ("cpu", "gpu") and got != arch:
         raise SceneError("arch", arch, f"this machine has no working {arch} backend (Taichi fell back to {got})")
     _state["arch"] = got
+    _state["threads"] = int(threads) if threads else None
     return got
+
+
+def fused_steps() -> bool:
+    """Run several steps per kernel launch (Simulation.advance)? Yes on a CPU
+    backend with one thread, where a serial kernel loses nothing and saves
+    the per-step launch and status read (about 0.1 ms a step); never on a
+    GPU or with several threads, whose parallel loops it would serialise.
+    TICEBOOM_FUSED_STEPS=0 turns it off (one launch per step)."""
+    if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
+        return False
+    return _state["arch"] in ("x64", "arm64") and _state["threads"] == 1

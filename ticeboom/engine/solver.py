@@ -148,6 +148,8 @@ class Simulation:
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
         self.contact_cache = bool(num.reuse_distance > 0)    # resting-pair shortcut compiled in
         self.chunk = int(num.load_chunk)
+        from ..runtime import fused_steps
+        self.fused = fused_steps()                     # several steps per launch (serial CPU)
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -207,6 +209,7 @@ class Simulation:
         self.grid_dims = ti.Vector([int(d) for d in self.dims])
         self.cell_size = self.cell
         self.status = ti.field(i32, shape=())
+        self.fused_out = ti.field(i32, shape=())
         self.bad_body = ti.field(i32, shape=())
         self.overflow = ti.field(i32, shape=3)
         # static body data
@@ -414,7 +417,7 @@ class Simulation:
     _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
     _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
-    _TRANSIENT_FIELDS = ("body_sec_vx",)
+    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -438,6 +441,33 @@ class Simulation:
             for _ in range(1):                            # one serial task: its inner loops stay serial
                 water.section_sums(self, parity)          # stage 3: Eq. 4's section sums for the next step
         return self.status[None]
+
+    @ti.kernel
+    def _steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
+        """Up to nmax steps of _step_kernel in one serial launch (one CPU
+        thread: runtime.fused_steps), stopping after the first step whose
+        status is not 0 (a list rebuild is due, or an instability). The same
+        stages in the same order, so the same numbers bit for bit. Returns
+        8 x steps done + that step's status."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            done = 0
+            st = 0
+            while done < nmax and st == 0:
+                self.status[None] = 0
+                parity = (parity0 + done) % 2
+                for i in range(self.n):
+                    if self.body_active[i] == 1:
+                        contacts.body_contacts(self, i, rec0 + done, parity)   # stage 1
+                for i in range(self.n):
+                    if self.body_active[i] == 1:
+                        motion.move_body(self, i)                             # stage 2
+                if ti.static(self.has_water):
+                    water.section_sums(self, parity)                          # stage 3
+                st = self.status[None]
+                done += 1
+            self.fused_out[None] = 8 * done + st
+        return self.fused_out[None]
 
     @ti.kernel
     def _rebuild_kernel(self):
@@ -504,10 +534,17 @@ class Simulation:
         while done < steps:
             m = min(self.chunk, steps - done)
             self._clear_loads(m)
-            for r in range(m):
-                st = self._step_kernel(r, self.step_count % 2)
-                self.step_count += 1
-                self.time += dt
+            r = 0
+            while r < m:
+                if self.fused:
+                    code = self._steps_kernel(r, self.step_count % 2, 1 if self.step_count == 0 else m - r)
+                    k, st = code >> 3, code & 7
+                else:
+                    k, st = 1, self._step_kernel(r, self.step_count % 2)
+                r += k
+                for _ in range(k):
+                    self.step_count += 1
+                    self.time += dt
                 if self.step_count == 1:
                     self.kick[None] = 1.0
                     self._E0 = None
@@ -789,18 +826,60 @@ class Simulation:
         used = np.arange(a.shape[1])[None, :] < count.to_numpy()[:, None]
         return a[used]
 
-    def _energy_terms(self):
-        s = self.scene
+    _E_COLS = 18     # columns of _energy_rows
+
+    @ti.kernel
+    def _energy_rows(self, out: ti.types.ndarray()):
+        """Per body, at the time of the last force evaluation: m|v|^2,
+        I.w^2, -m g.x, sum |F_t|^2 and sum delta^2 over its contact slots
+        (pairs and static segments; planes if active), its buoyancy
+        potential, damping, slip, drag work and |drag work| accumulators,
+        active flag, position (3) and orientation (4)."""
         dt = self.dt[None]
-        act = self.body_active.to_numpy().astype(bool)
-        v = (self.body_v.to_numpy() - 0.5 * dt * self.body_a.to_numpy())[act]
-        x_all = self.body_x.to_numpy() - dt * self.body_v.to_numpy()
-        x = x_all[act]
-        w = (self.body_w.to_numpy() - 0.5 * dt * self.body_alpha.to_numpy())[act]
-        m, I = s.mass[act], s.inertia[act]
+        g = self.gravity[None]
+        for i in range(self.n):
+            v = self.body_v[i] - 0.5 * dt * self.body_a[i]
+            x = self.body_x[i] - dt * self.body_v[i]
+            w = self.body_w[i] - 0.5 * dt * self.body_alpha[i]
+            I = self.body_inertia[i]
+            m = self.body_mass[i]
+            ft2 = 0.0
+            d2 = 0.0
+            for k in range(self.pair_count[i]):
+                ft2 += self.pair_ft[i, k].norm_sqr()
+                d2 += self.pair_delta[i, k] ** 2
+            for k in range(self.spair_count[i]):
+                ft2 += self.spair_ft[i, k].norm_sqr()
+                d2 += self.spair_delta[i, k] ** 2
+            if self.body_active[i] == 1:
+                for p in range(self.n_planes):
+                    ft2 += self.plane_ft[i, p].norm_sqr()
+                    d2 += self.plane_delta[i, p] ** 2
+            out[i, 0] = m * v.dot(v)
+            out[i, 1] = I[0] * w[0] * w[0] + I[1] * w[1] * w[1] + I[2] * w[2] * w[2]
+            out[i, 2] = -m * x.dot(g)
+            out[i, 3] = ft2
+            out[i, 4] = d2
+            out[i, 5] = self.body_e_buoy[i]
+            out[i, 6] = self.body_e_damp[i]
+            out[i, 7] = self.body_e_slip[i]
+            out[i, 8] = self.body_e_drag[i]
+            out[i, 9] = self.body_e_drag_abs[i]
+            out[i, 10] = ti.cast(self.body_active[i], ti.f64)
+            for c in ti.static(range(3)):
+                out[i, 11 + c] = x[c]
+            for c in ti.static(range(4)):
+                out[i, 14 + c] = self.body_q[i][c]
+
+    def _energy_terms(self):
+        """The energy terms from one kernel pass over the bodies (_energy_rows)."""
+        s = self.scene
+        r = np.empty((self.n, self._E_COLS), np.float64)
+        self._energy_rows(r)
+        act = r[:, 10] == 1.0
         e_teth = 0.0
         if self.n_tethers:
-            q = self.body_q.to_numpy()
+            x_all, q = r[:, 11:14], r[:, 14:18]
             ends = []
             for e in range(2):
                 b = s.tether_body[:, e]
@@ -812,22 +891,17 @@ class Simulation:
             e_teth = float(0.5 * np.sum(s.tether_k * stretch ** 2))
         kt = self.kt[None]
         kn = self.kn[None]
-        ft2 = (np.sum(self._slots(self.pair_ft, self.pair_count) ** 2) + np.sum(self.plane_ft.to_numpy()[act] ** 2)
-               + np.sum(self._slots(self.spair_ft, self.spair_count) ** 2))
-        d2 = (np.sum(self._slots(self.pair_delta, self.pair_count) ** 2)
-              + np.sum(self.plane_delta.to_numpy()[act] ** 2)
-              + np.sum(self._slots(self.spair_delta, self.spair_count) ** 2))
         return dict(
-            kinetic_translation=float(0.5 * np.sum(m * np.sum(v * v, 1))),
-            kinetic_rotation=float(0.5 * np.sum(I * w * w)),
-            potential=float(-np.sum(m * (x @ s.gravity))),
-            elastic_normal=float(0.5 * kn * d2),
-            elastic_tangential=float(ft2 / (2 * kt)),
-            buoyancy=float(np.sum(self.body_e_buoy.to_numpy())),
-            damping=float(np.sum(self.body_e_damp.to_numpy())),
-            slip=float(np.sum(self.body_e_slip.to_numpy())),
-            drag_work=float(np.sum(self.body_e_drag.to_numpy())),
-            drag_work_abs=float(np.sum(self.body_e_drag_abs.to_numpy())),
+            kinetic_translation=float(0.5 * np.sum(r[act, 0])),
+            kinetic_rotation=float(0.5 * np.sum(r[act, 1])),
+            potential=float(np.sum(r[act, 2])),
+            elastic_normal=float(0.5 * kn * np.sum(r[:, 4])),
+            elastic_tangential=float(np.sum(r[:, 3]) / (2 * kt)),
+            buoyancy=float(np.sum(r[:, 5])),
+            damping=float(np.sum(r[:, 6])),
+            slip=float(np.sum(r[:, 7])),
+            drag_work=float(np.sum(r[:, 8])),
+            drag_work_abs=float(np.sum(r[:, 9])),
             elastic_tether=e_teth, exchanged=self._exchanged)
 
     def energy(self) -> EnergyReport:
