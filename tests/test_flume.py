@@ -345,3 +345,52 @@ def test_table4_start_column_names_each_seed_when_they_differ(tmp_path):
     (tmp_path / "case" / "seed2" / "run.h5").unlink()
     assert _start_of(tmp_path / "case", "feed") == "prefill"
     assert _start_of(tmp_path / "none", "feed") == "feed"
+
+
+def _fake_run(d, toml_text, case):
+    import json
+
+    import h5py
+    from ticeboom.scenefile import case_to_dict
+    d.mkdir(parents=True)
+    with h5py.File(d / "run.h5", "w") as f:
+        f.attrs["case_json"] = json.dumps(case_to_dict(case))
+        f.attrs["scene_toml"] = toml_text
+
+
+def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
+    # Table 4 and 5 rows say which physical parameters a run changed with
+    # --set (seeds, numerics and outputs are not physics).
+    import dataclasses
+    import tomllib
+
+    from ticeboom.table4 import physics_changes
+    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
+    case = case_from_dict(tomllib.loads(text))
+    _fake_run(tmp_path / "same", text, dataclasses.replace(
+        case, seed=2, numerics=dataclasses.replace(case.numerics, max_neighbours=64)))
+    assert physics_changes(tmp_path / "same") == ""
+    _fake_run(tmp_path / "heavy", text, dataclasses.replace(
+        case, boom=dataclasses.replace(case.boom, density=900.0),
+        friction=dataclasses.replace(case.friction, edge_rule="either")))
+    assert physics_changes(tmp_path / "heavy") == "friction.edge_rule=either boom.density=900"
+
+
+def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_path, capsys):
+    import argparse
+    import dataclasses
+    import json
+    import tomllib
+
+    from ticeboom.jamtheory import table5_main
+    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
+    case = case_from_dict(tomllib.loads(text))
+    for root, rho in (("a", 550.0), ("b", 900.0)):
+        d = tmp_path / root / "crrel_smooth_q053" / "seed2"
+        _fake_run(d, text, dataclasses.replace(case, boom=dataclasses.replace(case.boom, density=rho)))
+        (d / "summary.json").write_text(json.dumps({"boom_held": False, "stop_reason": "boom failed", "seed": 2}))
+    rc = table5_main(argparse.Namespace(runs=[str(tmp_path / "a"), str(tmp_path / "b")], out=str(tmp_path / "out")))
+    md = (tmp_path / "out" / "table5.md").read_text()
+    assert rc == 0 and "crrel_smooth_q053 seed 2, crrel_smooth_q053 seed 2 (boom.density=900)." in md
+    assert "| changed |" in md and (tmp_path / "out" / "table5.csv").read_text().startswith(
+        "discharge,walls,source,seed,changed,K1")

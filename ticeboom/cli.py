@@ -152,7 +152,8 @@ def main(argv=None) -> int:
     a.add_argument("--out", default=None, help="output folder (default: the run folder)")
     a.set_defaults(func=_analyze)
     t5 = sub.add_parser("table5", help="jam theory of the runs in --runs beside the paper's Table 5")
-    t5.add_argument("--runs", default="runs/table4")
+    t5.add_argument("--runs", nargs="+", default=["runs/table4"],
+                    help="folders of RUN/<case>/seed<k> runs (several: e.g. a set run with changed physics)")
     t5.add_argument("--out", default="docs/results")
     t5.set_defaults(func=_table5)
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")

@@ -225,26 +225,29 @@ def table5_main(args) -> int:
     import sys
 
     from .paper_data import TABLE5
-    runs = Path(args.runs)
-    rows = [dict(r, source="paper", seed="") for r in TABLE5]
+    from .table4 import physics_changes
+    roots = [Path(r) for r in (args.runs if isinstance(args.runs, (list, tuple)) else [args.runs])]
+    rows = [dict(r, source="paper", seed="", changed="") for r in TABLE5]
     failed = []                                  # finished runs whose boom failed: no equilibrium
-    for d in sorted(runs.glob("crrel_*/seed*")):
+    for d in [d for root in roots for d in sorted(root.glob("crrel_*/seed*"))]:
         if not (d / "summary.json").is_file():
             continue
         summ = json.loads((d / "summary.json").read_text())
         if not summ.get("boom_held"):
             if summ.get("stop_reason") == "boom failed":
-                failed.append(f"{d.parent.name} seed {summ['seed']}")
+                ch = physics_changes(d)
+                failed.append(f"{d.parent.name} seed {summ['seed']}" + (f" ({ch})" if ch else ""))
             continue
         j = analyze_run(d)
         q = int(d.parent.name.rsplit("_q", 1)[1]) / 1000
         rows.append(dict(discharge=q, walls=summ["walls"], source="ticeboom", seed=summ["seed"], K1=j.K1, mu=j.mu,
-                         mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star))
+                         mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star, changed=physics_changes(d)))
     rows.sort(key=lambda r: (r["walls"], r["discharge"], r["source"] != "paper", str(r["seed"])))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cols = ["discharge", "walls", "source", "seed", "K1", "mu", "mu1", "f_max", "x_max"]
-    head = dict(zip(cols, ["discharge", "walls", "source", "seed", "K1", "mu", "mu1", "f_star_max", "x_star_max"]))
+    cols = ["discharge", "walls", "source", "seed", "changed", "K1", "mu", "mu1", "f_max", "x_max"]
+    head = dict(zip(cols, ["discharge", "walls", "source", "seed", "changed", "K1", "mu", "mu1", "f_star_max",
+                           "x_star_max"]))
     with open(out / "table5.csv", "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow([head[k] for k in cols])
@@ -253,10 +256,11 @@ def table5_main(args) -> int:
     cmd = "ticeboom table5 " + " ".join(sys.argv[2:])
     lines = ["# Table 5: ice-jam theory parameters", "", f"Produced by `{cmd.strip()}` from the equilibrium "
              "snapshots of the runs (ticeboom/jamtheory.py explains each quantity).", "",
-             "| Q (m^3/s) | walls | source | seed | K1 = f_n/f | mu = f_t/f_n | mu1 = f_t/f | f*_max | x*_max |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| Q (m^3/s) | walls | source | seed | changed | K1 = f_n/f | mu = f_t/f_n | mu1 = f_t/f | f*_max | x*_max |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['discharge']:.3f} | {r['walls']} | {r['source']} | {r['seed']} | {r['K1']:.3f} | {r['mu']:.3f} | "
+        lines.append(f"| {r['discharge']:.3f} | {r['walls']} | {r['source']} | {r['seed']} | {r['changed']} | "
+                     f"{r['K1']:.3f} | {r['mu']:.3f} | "
                      f"{r['mu1']:.3f} | {r['f_max']:.2f} | {r['x_max']:.2f} |")
     if failed:
         lines += ["", "Not analysed, because the boom failed (ice passed it, so the jam never came to rest): "

@@ -23,9 +23,32 @@ from .sweep import summary_complete
 
 COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
            "replicates", "boom_held", "dt", "wall_time_s", "sim_time_s", "force_balance_error",
-           "energy_balance_error", "floes", "start", "stop_reason"]
+           "energy_balance_error", "floes", "start", "changed", "stop_reason"]
 UNITS = dict(discharge="m^3/s", Vw1="m/s", Vw2="m/s", F_boom="N", F_wall="N", H1="m", H2="m", length="m", dt="s",
              wall_time_s="s", sim_time_s="s")
+
+
+PHYSICS_TABLES = ("channel", "water", "ice", "friction", "boom")
+
+
+def physics_changes(run_dir: Path) -> str:
+    """The physical parameters a run changed from its own scene file (with
+    --set), e.g. "boom.density=900"; "" when none. Seeds, numerics, the feed
+    start and outputs are not physics and are not listed."""
+    import tomllib
+
+    import h5py
+
+    from .scenefile import case_from_dict, case_to_dict
+    with h5py.File(Path(run_dir) / "run.h5", "r") as f:
+        case = json.loads(f.attrs["case_json"])
+        base = case_to_dict(case_from_dict(tomllib.loads(f.attrs["scene_toml"])))
+    out = []
+    for t in PHYSICS_TABLES:
+        for k, v in case.get(t, {}).items():
+            if base[t].get(k) != v:
+                out.append(f"{t}.{k}={v:g}" if isinstance(v, float) else f"{t}.{k}={v}")
+    return " ".join(out)
 
 
 def discharge_of(name: str) -> float:
@@ -65,6 +88,8 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
             if summ:
                 row = our_row(case, summ)
                 row["start"] = _start_of(root / name, case.feed.start)
+                row["changed"] = " ".join(sorted({physics_changes(root / name / f"seed{seed}") for seed in seeds
+                                                  if (root / name / f"seed{seed}" / "run.h5").is_file()} - {""}))
                 rows.append(row)
                 found = True
         if not found:
@@ -101,8 +126,8 @@ def write_table(rows: list[dict], out: Path, command: str):
              f"Produced by `{command}` (units: N, mm, m; relative differences against the "
              "paper's simulated row).", "",
              "| Q (m^3/s) | walls | source | Cd1 | Cd2 | Vw1 | Vw2 | F_boom | F_wall | H1 (mm) | H2 (mm) | length (m) | "
-             "held | runs | start | dt (s) | wall time (min) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "held | runs | start | changed | dt (s) | wall time (min) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     failed_any = False
     for r in rows:
         ref = table4_row(r["discharge"], r["walls"], "paper_simulation") if r["source"] == "ticeboom" else None
@@ -123,7 +148,7 @@ def write_table(rows: list[dict], out: Path, command: str):
             f"{r['discharge']:.3f}", r["walls"], r["source"], f"{r['Cd1']:.3f}", f"{r['Cd2']:.3f}",
             f"{r['Vw1']:.3f}", f"{r['Vw2']:.3f}", cell("F_boom"), cell("F_wall"), cell("H1", 1e3, "{:.0f}"),
             cell("H2", 1e3, "{:.0f}"), cell("length"), str(r.get("boom_held", "")),
-            str(r.get("replicates", "")), str(r.get("start", "")), str(r.get("dt", "")),
+            str(r.get("replicates", "")), str(r.get("start", "")), str(r.get("changed", "")), str(r.get("dt", "")),
             f"{r['wall_time_s'] / 60:.0f}" if "wall_time_s" in r else ""]) + " |")
     if failed_any:
         lines += ["", "[ ]: the boom failed in every run of the case (ice passed it): the values are those of "
