@@ -70,12 +70,14 @@ def visible_from_bed(s: ti.template(), i, x) -> ti.i32:
     beneath the floe"). Neighbours are the Verlet-list partners."""
     vis = 1
     for k in range(s.pair_count[i]):
-        if vis == 1 and covers_below(s, s.pair_j[i, k], x):
+        if covers_below(s, s.pair_j[i, k], x):
             vis = 0
-    for r in range(s.rev_count[i]):
-        o = s.rev_ref[i, r] // s.max_pairs
-        if vis == 1 and covers_below(s, o, x):
-            vis = 0
+            break
+    if vis == 1:
+        for r in range(s.rev_count[i]):
+            if covers_below(s, s.rev_ref[i, r] // s.max_pairs, x):
+                vis = 0
+                break
     return vis
 
 
@@ -84,13 +86,18 @@ def covers_below(s: ti.template(), j, x) -> ti.i32:
     """Does body j cross the vertical line through x below x?"""
     hit = 0
     xj = s.body_x[j]
-    nj = quat.rotate(s.body_q[j], EZ)
     dh = ti.math.vec2(x[0] - xj[0], x[1] - xj[1])
-    if nj[2] * nj[2] > 1e-6:
-        zs = xj[2] - (dh[0] * nj[0] + dh[1] * nj[1]) / nj[2]      # line meets the core's plane
-        p = vec3(x[0], x[1], zs)
-        if zs < x[2] and (p - xj).norm() <= s.body_R1[j] + s.body_R2[j]:
-            hit = 1
+    Rj = s.body_R1[j] + s.body_R2[j]
+    # the line meets j's plane |dh| or more from j's centre, so beyond Rj it
+    # misses whatever j's tilt (the usual case: floes side by side), and j's
+    # orientation is not needed (a bound only: the exact test below decides)
+    if dh.norm_sqr() <= Rj * Rj * (1.0 + 1e-9):
+        nj = quat.rotate(s.body_q[j], EZ)
+        if nj[2] * nj[2] > 1e-6:
+            zs = xj[2] - (dh[0] * nj[0] + dh[1] * nj[1]) / nj[2]      # line meets the core's plane
+            p = vec3(x[0], x[1], zs)
+            if zs < x[2] and (p - xj).norm() <= Rj:
+                hit = 1
     return hit
 
 
