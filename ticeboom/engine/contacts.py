@@ -187,7 +187,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
     tol = s.par_tol[None]
     tau = s.face_angle[None]
     xi = s.body_x[i]
-    ni = quat.rotate(s.body_q[i], EZ)
+    ni = s.body_n[i]
     vi, wi = predicted_motion(s, i)
     ki = s.body_kind[i]
     R1i = s.body_R1[i]
@@ -208,7 +208,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
         p_damp = 0.0
         slip = ft_old.norm_sqr() / (2.0 * kt)        # released if the pair is apart
         if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
-            nj = quat.rotate(s.body_q[j], EZ)
+            nj = s.body_n[j]
             vj, wj = predicted_motion(s, j)
             mj = s.body_material[j]
             pa, pb, ea, eb, face, pc, sn, gap_c, fresh = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)

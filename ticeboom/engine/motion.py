@@ -93,7 +93,9 @@ def move_body(s: ti.template(), i):
             al[2] = 0.0
         s.body_w[i] = w
         s.body_alpha[i] = al
-        s.body_q[i] = advance_quaternion(q, w, dt, s.exponential)
+        q_new = advance_quaternion(q, w, dt, s.exponential)
+        s.body_q[i] = q_new
+        s.body_n[i] = quat.rotate(q_new, ti.math.vec3(0.0, 0.0, 1.0))
     # surface displacement since the last build: translation + rim chord of the rotation
     if not (core_displacement(s, i, s.body_x_ref[i], s.body_q_ref[i]) <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)

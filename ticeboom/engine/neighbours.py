@@ -41,7 +41,6 @@ def static_columns(seg_a, seg_b, seg_radius, lo, cell, nx, ny, reach):
 # ---------------------------------------------------------------- Taichi stages
 import taichi as ti  # noqa: E402
 
-from . import quaternion as quat  # noqa: E402
 from .kinds import BodyKind  # noqa: E402
 
 
@@ -86,8 +85,8 @@ def may_touch(s: ti.template(), i, j, skin) -> ti.i32:
     d = xj - xi
     ok = d.norm() < s.body_rho[i] + s.body_rho[j] + skin
     if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
-        ni = quat.rotate(s.body_q[i], ti.math.vec3(0.0, 0.0, 1.0))
-        nj = quat.rotate(s.body_q[j], ti.math.vec3(0.0, 0.0, 1.0))
+        ni = s.body_n[i]
+        nj = s.body_n[j]
         sn = ni.cross(nj).norm()
         if ti.abs(d.dot(ni)) > s.body_R2[i] + s.body_R1[j] * sn + s.body_R2[j] + skin:
             ok = False

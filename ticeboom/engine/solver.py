@@ -24,6 +24,7 @@ import taichi as ti
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
 from . import contacts, motion, neighbours, water
+from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
 
 
@@ -246,6 +247,7 @@ class Simulation:
         self.body_x, self.body_v, self.body_a = V3(n), V3(n), V3(n)
         self.body_w, self.body_alpha = V3(n), V3(n)
         self.body_q = ti.Vector.field(4, f64, shape=n)
+        self.body_n = V3(n)              # world image of body +z, rotate(body_q, z): kept with body_q
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
@@ -410,6 +412,7 @@ class Simulation:
         self.body_x.from_numpy(sc.x)
         self.body_v.from_numpy(sc.v)
         self.body_q.from_numpy(sc.q)
+        self._update_normals()
         self.body_w.from_numpy(sc.w)
         self.reuse[None] = num.reuse_distance
         self._reset_reuse()
@@ -417,7 +420,7 @@ class Simulation:
     _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
     _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
-    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out")
+    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n")     # body_n: recomputed on restore
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -501,6 +504,12 @@ class Simulation:
                 self.spair_count[i] = 0
         for i in range(self.n):
             neighbours.sort_reverse(self, i)
+
+    @ti.kernel
+    def _update_normals(self):
+        """body_n from body_q (after the host has written orientations)."""
+        for i in range(self.n):
+            self.body_n[i] = quat.rotate(self.body_q[i], ti.math.vec3(0.0, 0.0, 1.0))
 
     @ti.kernel
     def _clear_loads(self, rows: ti.i32):
@@ -614,6 +623,7 @@ class Simulation:
             a = f.to_numpy()
             a[idx] = val
             f.from_numpy(a)
+        self._update_normals()
         act[idx] = 1
         self.body_active.from_numpy(act)
         if self.contact_cache:
@@ -745,6 +755,7 @@ class Simulation:
                                  f"shape {shape}: a simulation built from the same scene")
         for k, f in fields.items():
             f.from_numpy(arrays[k])
+        self._update_normals()
         for k in self._HOST:
             setattr(self, k, host[k])
         if missing_reuse:

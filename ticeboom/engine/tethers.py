@@ -14,10 +14,7 @@ load its load cell measures (recorded like a static body's load).
 """
 import taichi as ti
 
-from . import quaternion as quat
-
 vec3 = ti.math.vec3
-EZ = vec3(0.0, 0.0, 1.0)
 
 
 @ti.func
@@ -28,7 +25,7 @@ def end_state(s: ti.template(), t, side, predicted: ti.template()):
     v = vec3(0.0)
     if b >= 0:
         xb = s.body_x[b]
-        p = xb + s.teth_s[t, side] * s.body_R1[b] * quat.rotate(s.body_q[b], EZ)
+        p = xb + s.teth_s[t, side] * s.body_R1[b] * s.body_n[b]
         vb, wb = predicted(s, b)
         v = vb + wb.cross(p - xb)
     return p, v

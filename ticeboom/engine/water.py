@@ -92,7 +92,7 @@ def covers_below(s: ti.template(), j, x) -> ti.i32:
     # misses whatever j's tilt (the usual case: floes side by side), and j's
     # orientation is not needed (a bound only: the exact test below decides)
     if dh.norm_sqr() <= Rj * Rj * (1.0 + 1e-9):
-        nj = quat.rotate(s.body_q[j], EZ)
+        nj = s.body_n[j]
         if nj[2] * nj[2] > 1e-6:
             zs = xj[2] - (dh[0] * nj[0] + dh[1] * nj[1]) / nj[2]      # line meets the core's plane
             p = vec3(x[0], x[1], zs)
