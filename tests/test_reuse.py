@@ -158,3 +158,42 @@ def test_restore_into_more_pair_slots_continues_the_run_bit_for_bit():
         assert np.array_equal(a[k], b[k]), k
     ref.release()
     grown.release()
+
+
+def _raft_and_chaser(skin):
+    # a 3 x 3 raft drifting at 0.3 m/s as a whole, and a floe 6 cm behind it
+    # catching up at 0.2 m/s faster (it hits the raft after about 0.3 s)
+    d = 2 * (R1 + R2) + 1e-3
+    x = [[0.3 + a * d, b * d, 0.0] for a in range(3) for b in range(3)] + [[0.3 - d - 0.06, d, 0.0]]
+    v = [[0.3, 0.05, 0.0]] * 9 + [[0.5, 0.05, 0.0]]
+    sb = builder(dt=1e-3, skin=skin)
+    sb.add_floes(x, R1, R2, v=v)
+    return sb.build()
+
+
+def test_lists_follow_the_drift_of_the_whole_and_miss_no_contact():
+    # List validity is tested on each body's displacement from the common
+    # drift (the velocity midrange at the build): lists are rebuilt when
+    # bodies move relative to each other, not while all drift together.
+    # Lists are supersets of the contacts, so the skin changes no result.
+    runs = []
+    for skin in (0.012, 0.002):
+        sim = _raft_and_chaser(skin)
+        hit = 0
+        for _ in range(60):
+            sim.advance(10, loads=False)
+            hit = max(hit, sim.contact_count())
+        runs.append((sim.state()["x"].copy(), sim.rebuild_count, hit))
+        sim.release()
+    assert runs[0][2] >= 1 and runs[1][2] >= 1                    # the chaser hit the raft
+    assert np.array_equal(runs[0][0], runs[1][0])                 # the same run with either skin
+    assert runs[0][1] < runs[1][1]
+    # the raft alone, drifting as a whole for 0.6 s (18 cm, 15 skins' halves):
+    sb = builder(dt=1e-3, skin=0.012)
+    d = 2 * (R1 + R2) + 1e-3
+    sb.add_floes([[a * d, b * d, 0.0] for a in range(3) for b in range(3)], R1, R2,
+                 v=np.tile([0.3, 0.05, 0.0], (9, 1)))
+    sim = sb.build()
+    sim.advance(600, loads=False)
+    assert sim.rebuild_count == 1                                 # the first build only
+    sim.release()

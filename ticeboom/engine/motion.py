@@ -66,12 +66,11 @@ def gather_forces(s: ti.template(), i):
 
 
 @ti.func
-def core_displacement(s: ti.template(), i, x0, q0):
-    """Largest displacement of a core point of body i since pose (x0, q0) [m]:
-    translation plus the chord 2 R1 sin(theta/2) of the rotation."""
+def rim_chord(s: ti.template(), i, q0):
+    """Largest displacement of a core point of body i by its rotation since
+    orientation q0: the chord 2 R1 sin(theta/2) [m]."""
     c = ti.abs(s.body_q[i].dot(q0))
-    chord = 2.0 * s.body_R1[i] * ti.sqrt(ti.max(0.0, 1.0 - ti.min(c, 1.0) ** 2))
-    return (s.body_x[i] - x0).norm() + chord
+    return 2.0 * s.body_R1[i] * ti.sqrt(ti.max(0.0, 1.0 - ti.min(c, 1.0) ** 2))
 
 
 @ti.func
@@ -96,9 +95,20 @@ def move_body(s: ti.template(), i):
         q_new = advance_quaternion(q, w, dt, s.exponential)
         s.body_q[i] = q_new
         s.body_n[i] = quat.rotate(q_new, ti.math.vec3(0.0, 0.0, 1.0))
-    # surface displacement since the last build: translation + rim chord of the rotation
-    if not (core_displacement(s, i, s.body_x_ref[i], s.body_q_ref[i]) <= 0.5 * s.skin[None]):
+    # lists stay valid while no core point has moved by more than the skin
+    # relative to any other body's: each body's translation from a common
+    # drift c (any c will do; the lists' velocity midrange since the build,
+    # so a cover drifting as a whole keeps its lists) plus the rim chord of
+    # its rotation within half the skin. A static segment does not drift:
+    # there each body's own displacement must stay within the skin.
+    d = s.body_x[i] - s.body_x_ref[i]
+    chord = rim_chord(s, i, s.body_q_ref[i])
+    c = s.drift_v[None] * (dt * (s.since_build[None] + 1))
+    if not ((d - c).norm() + chord <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)
+    if ti.static(s.n_segs > 0):
+        if not (d.norm() + chord <= s.skin[None]):
+            ti.atomic_or(s.status[None], 1)
     if not (v.norm() <= s.max_speed[None]):
         ti.atomic_or(s.status[None], 2)
         ti.atomic_max(s.bad_body[None], i)

@@ -211,6 +211,9 @@ class Simulation:
         self.cell_size = self.cell
         self.status = ti.field(i32, shape=())
         self.fused_out = ti.field(i32, shape=())
+        # list validity (motion.move_body): a common drift of all bodies since the build
+        self.drift_v, self.v_lo, self.v_hi = (ti.Vector.field(3, f64, shape=()) for _ in range(3))
+        self.since_build = ti.field(i32, shape=())
         self.bad_body = ti.field(i32, shape=())
         self.overflow = ti.field(i32, shape=3)
         # static body data
@@ -420,7 +423,9 @@ class Simulation:
     _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
     _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
-    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n")     # body_n: recomputed on restore
+    # body_n: recomputed on restore; an older checkpoint without the drift
+    # fields keeps zero drift, the former criterion, until the next rebuild
+    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "drift_v", "v_lo", "v_hi", "since_build")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -443,6 +448,7 @@ class Simulation:
             ti.loop_config(serialize=True)
             for _ in range(1):                            # one serial task: its inner loops stay serial
                 water.section_sums(self, parity)          # stage 3: Eq. 4's section sums for the next step
+        self.since_build[None] += 1
         return self.status[None]
 
     @ti.kernel
@@ -467,6 +473,7 @@ class Simulation:
                         motion.move_body(self, i)                             # stage 2
                 if ti.static(self.has_water):
                     water.section_sums(self, parity)                          # stage 3
+                self.since_build[None] += 1
                 st = self.status[None]
                 done += 1
             self.fused_out[None] = 8 * done + st
@@ -504,6 +511,20 @@ class Simulation:
                 self.spair_count[i] = 0
         for i in range(self.n):
             neighbours.sort_reverse(self, i)
+        # the drift the list-validity test measures from: the midrange of
+        # the bodies' velocities now (min and max: order independent)
+        self.v_lo[None] = ti.Vector([1e300, 1e300, 1e300])
+        self.v_hi[None] = ti.Vector([-1e300, -1e300, -1e300])
+        for i in range(self.n):
+            if self.body_active[i] == 1:
+                v = self.body_v[i]
+                for c in ti.static(range(3)):
+                    ti.atomic_min(self.v_lo[None][c], v[c])
+                    ti.atomic_max(self.v_hi[None][c], v[c])
+        self.drift_v[None] = ti.Vector([0.0, 0.0, 0.0])
+        if self.v_lo[None][0] <= self.v_hi[None][0]:
+            self.drift_v[None] = 0.5 * (self.v_lo[None] + self.v_hi[None])
+        self.since_build[None] = 0
 
     @ti.kernel
     def _update_normals(self):
