@@ -424,7 +424,8 @@ class Simulation:
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
     _LEGACY_REUSE_FIELDS = ("cache_x", "cache_q")      # the per-body epochs of the first shortcut
     # body_n: recomputed on restore; an older checkpoint without the drift
-    # fields keeps zero drift, the former criterion, until the next rebuild
+    # fields keeps this simulation's until the next rebuild (the validity
+    # test holds for any common drift, motion.move_body)
     _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "drift_v", "v_lo", "v_hi", "since_build")
 
     def _reset_reuse(self):
