@@ -23,6 +23,7 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
+from ..runtime import fused_steps
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -149,7 +150,6 @@ class Simulation:
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
         self.contact_cache = bool(num.reuse_distance > 0)    # resting-pair shortcut compiled in
         self.chunk = int(num.load_chunk)
-        from ..runtime import fused_steps
         self.fused = fused_steps()                     # several steps per launch (serial CPU)
         w = scene.water
         self.has_water = w is not None
@@ -445,11 +445,11 @@ class Simulation:
         for i in range(self.n):
             if self.body_active[i] == 1:
                 motion.move_body(self, i)                 # stage 2: integrate
-        if ti.static(self.has_water):
-            ti.loop_config(serialize=True)
-            for _ in range(1):                            # one serial task: its inner loops stay serial
+        ti.loop_config(serialize=True)
+        for _ in range(1):                                # one serial task: its inner loops stay serial
+            if ti.static(self.has_water):
                 water.section_sums(self, parity)          # stage 3: Eq. 4's section sums for the next step
-        self.since_build[None] += 1
+            self.since_build[None] += 1
         return self.status[None]
 
     @ti.kernel
@@ -485,6 +485,10 @@ class Simulation:
         skin = self.skin[None]
         for k in range(3):
             self.overflow[k] = 0
+        # the drift the list-validity test measures from (motion.move_body):
+        # the midrange of the bodies' velocities now (min, max: order independent)
+        self.v_lo[None] = ti.Vector([1e300, 1e300, 1e300])
+        self.v_hi[None] = ti.Vector([-1e300, -1e300, -1e300])
         for i in range(self.n):
             neighbours.save_old_lists(self, i)
         for c in range(self.n_cells):
@@ -494,6 +498,10 @@ class Simulation:
             if self.body_active[i] == 1:
                 c = neighbours.cell_index(self, neighbours.cell_coords(self, self.body_x[i]))
                 ti.atomic_add(self.cell_count[c], 1)
+                v = self.body_v[i]
+                for d in ti.static(range(3)):
+                    ti.atomic_min(self.v_lo[None][d], v[d])
+                    ti.atomic_max(self.v_hi[None][d], v[d])
             self.body_cell[i] = c
         ti.loop_config(serialize=True)
         for c in range(self.n_cells):
@@ -512,16 +520,6 @@ class Simulation:
                 self.spair_count[i] = 0
         for i in range(self.n):
             neighbours.sort_reverse(self, i)
-        # the drift the list-validity test measures from: the midrange of
-        # the bodies' velocities now (min and max: order independent)
-        self.v_lo[None] = ti.Vector([1e300, 1e300, 1e300])
-        self.v_hi[None] = ti.Vector([-1e300, -1e300, -1e300])
-        for i in range(self.n):
-            if self.body_active[i] == 1:
-                v = self.body_v[i]
-                for c in ti.static(range(3)):
-                    ti.atomic_min(self.v_lo[None][c], v[c])
-                    ti.atomic_max(self.v_hi[None][c], v[c])
         self.drift_v[None] = ti.Vector([0.0, 0.0, 0.0])
         if self.v_lo[None][0] <= self.v_hi[None][0]:
             self.drift_v[None] = 0.5 * (self.v_lo[None] + self.v_hi[None])
