@@ -436,20 +436,32 @@ class Simulation:
             f.fill(-1)
 
     # ---------------------------------------------------------------- kernels
-    @ti.kernel
-    def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
-        self.status[None] = 0
+    @ti.func
+    def _stages_1_2(self, rec, parity):
+        """Stages 1 and 2 of one step: two loops over the bodies, parallel
+        where called at a kernel's top level, serial inside a serial loop."""
         for i in range(self.n):
             if self.body_active[i] == 1:
                 contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, tethers, water
         for i in range(self.n):
             if self.body_active[i] == 1:
                 motion.move_body(self, i)                 # stage 2: integrate
+
+    @ti.func
+    def _stage_3(self, parity):
+        """Stage 3, serial: Eq. 4's section sums for the next step, and the
+        count of steps since the last list build."""
+        if ti.static(self.has_water):
+            water.section_sums(self, parity)
+        self.since_build[None] += 1
+
+    @ti.kernel
+    def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
+        self.status[None] = 0
+        self._stages_1_2(rec, parity)
         ti.loop_config(serialize=True)
         for _ in range(1):                                # one serial task: its inner loops stay serial
-            if ti.static(self.has_water):
-                water.section_sums(self, parity)          # stage 3: Eq. 4's section sums for the next step
-            self.since_build[None] += 1
+            self._stage_3(parity)
         return self.status[None]
 
     @ti.kernel
@@ -466,15 +478,8 @@ class Simulation:
             while done < nmax and st == 0:
                 self.status[None] = 0
                 parity = (parity0 + done) % 2
-                for i in range(self.n):
-                    if self.body_active[i] == 1:
-                        contacts.body_contacts(self, i, rec0 + done, parity)   # stage 1
-                for i in range(self.n):
-                    if self.body_active[i] == 1:
-                        motion.move_body(self, i)                             # stage 2
-                if ti.static(self.has_water):
-                    water.section_sums(self, parity)                          # stage 3
-                self.since_build[None] += 1
+                self._stages_1_2(rec0 + done, parity)
+                self._stage_3(parity)
                 st = self.status[None]
                 done += 1
             self.fused_out[None] = 8 * done + st
