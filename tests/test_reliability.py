@@ -53,7 +53,7 @@ def assert_same_run(a: Path, b: Path):
         assert np.array_equal(ta[k], tb[k], equal_nan=True), k
     ja, jb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     for k in ja:
-        if k != "wall_time_s":
+        if k not in ("wall_time_s", "max_neighbours"):        # pair slots do not enter the physics
             assert ja[k] == jb[k] or (ja[k] != ja[k] and jb[k] != jb[k]), k
 
 
@@ -259,6 +259,50 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
     assert_same_run(ref, out)
 
 
+@pytest.mark.xdist_group("tiny_reference")
+def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, capsys):
+    """Two slots are too few from the first list build: the run starts again
+    with more and is the reference's (32 slots), bit for bit; the summary
+    names the slots it ended with."""
+    p, ref, ref_summary = reference
+    s = run_scene_file(p, tmp_path / "few", {"numerics.max_neighbours": 2}, progress=False, render_final=False)
+    err = capsys.readouterr().err
+    assert "a body has 3 neighbours within reach but numerics.max_neighbours = 2" in err
+    assert "continuing from the last checkpoint with numerics.max_neighbours = 11" in err
+    assert s["max_neighbours"] == 11 and ref_summary["max_neighbours"] == 32
+    assert_same_run(ref, tmp_path / "few")
+
+
+@pytest.mark.xdist_group("tiny_reference")
+def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path, capsys, monkeypatch):
+    """A run that outgrows its slots after checkpoints were written continues
+    from the last one with more slots: the same run as the reference. (The
+    overflow is raised where the engine raises it, after a list build; the
+    tiny flume never needs more than 3 slots by itself.)"""
+    from ticeboom.engine.solver import Simulation
+    from ticeboom.errors import ContactOverflowError
+    p, ref, _ = reference
+    build = Simulation._rebuild
+
+    def rebuild(self):
+        build(self)
+        if self.max_pairs == 3 and self.step_count >= 2500:
+            raise ContactOverflowError("a body has 9 neighbours within reach but numerics.max_neighbours = 3",
+                                       field="numerics.max_neighbours", needed=9)
+    monkeypatch.setattr(Simulation, "_rebuild", rebuild)
+    s = run_scene_file(p, tmp_path / "mid", {"numerics.max_neighbours": 3}, progress=False, render_final=False)
+    assert "continuing from the last checkpoint with numerics.max_neighbours = 17" in capsys.readouterr().err
+    assert s["max_neighbours"] == 17
+    assert_same_run(ref, tmp_path / "mid")
+
+
+def test_grown_slots():
+    from ticeboom.run import grown_slots
+    assert grown_slots(32, 33) == 48          # 1.5 x
+    assert grown_slots(4, 17) == 25           # what was needed, and some
+    assert grown_slots(200, 201) == 256       # the scene file's bound
+
+
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
     p, _, _ = reference
@@ -353,3 +397,74 @@ def test_resume_and_overwrite_together_is_an_error(reference, tmp_path):
     p, _, _ = reference
     with pytest.raises(SceneError, match="--resume/--overwrite"):
         run_case(case_from_dict({"name": "x", "channel": {}, "water": {}}), tmp_path, resume=True, overwrite=True)
+
+
+# ------------------------------------------------------------------ a reader of a run still going
+HOLD = ("import sys, time, h5py\n"
+        "f = h5py.File(sys.argv[1], 'r', **({'locking': False} if sys.argv[3] == 'open_run' else {}))\n"
+        "print('open', flush=True)\n"
+        "time.sleep(float(sys.argv[2]))\n")
+
+
+def _hold(path, seconds, how):
+    """Another process that holds run.h5 open for reading for `seconds`."""
+    p = subprocess.Popen([sys.executable, "-c", HOLD, str(path), str(seconds), how], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "open"
+    return p
+
+
+def _writer(path):
+    from ticeboom.output import RunWriter
+    return RunWriter(path, {"name": "locked"}, "", dict(R1=np.zeros(2)), dict(width=1.0), flush_s=0.0)
+
+
+def test_a_reader_holding_the_lock_delays_the_rows_but_loses_none(tmp_path):
+    """h5py.File(path, "r") in another process locks run.h5: the writer keeps
+    its rows and writes them all when the file is free; the run is not stopped."""
+    from ticeboom.output import read_series
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    holder = _hold(path, 1.5, "locked")
+    for k in range(20):                          # each row tries to flush (flush_s = 0) and waits for none
+        t0 = time.perf_counter()
+        w.add_row(dict(time=0.1 * k, phase=1, boom_force=float(k)))
+        assert time.perf_counter() - t0 < 0.5
+    assert w.rows == 0 and len(w.pending) == 20   # nothing written yet, nothing lost
+    holder.wait()
+    w.add_row(dict(time=2.0, phase=1, boom_force=20.0))
+    w.close({"stop_reason": "test"})
+    s = read_series(path)
+    assert np.array_equal(s["boom_force"], np.arange(21.0)) and w.rows == 21
+
+
+def test_a_reader_without_the_lock_does_not_block_the_writer(tmp_path):
+    """ticeboom's readers (output.open_run: locking=False) never block a run."""
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    holder = _hold(path, 1.5, "open_run")
+    w.add_row(dict(time=0.0, phase=1))
+    assert w.rows == 1 and not w.pending        # written at once, while the other process has it open
+    holder.wait()
+    w.close()
+
+
+def test_a_snapshot_waits_for_the_lock_then_names_the_file(tmp_path, monkeypatch):
+    """A snapshot cannot wait in memory for ever: after LOCK_WAIT_S it stops
+    with an error that names the file and the way out."""
+    from ticeboom import output
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    monkeypatch.setattr(output, "LOCK_WAIT_S", 0.3)
+    holder = _hold(path, 3.0, "locked")
+    try:
+        state = dict(x=np.zeros((2, 3)), q=np.zeros((2, 4)), v=np.zeros((2, 3)), active=np.ones(2))
+        t0 = time.perf_counter()
+        with pytest.raises(OutputError, match=r"another program holds it open with HDF5's file lock.*locking=False"):
+            w.add_snapshot(0.0, 1, "periodic", state)
+        assert 0.3 <= time.perf_counter() - t0 < 2.5
+        holder.wait()
+        w.add_snapshot(0.0, 1, "periodic", state)    # free again: written
+    finally:
+        holder.kill()
+    with output.open_run(path) as f:
+        assert list(f["snapshots"]) == ["00000"]

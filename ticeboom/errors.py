@@ -15,7 +15,12 @@ class SceneError(TiceboomError, ValueError):
 
 
 class ContactOverflowError(TiceboomError, RuntimeError):
-    """A fixed-capacity contact buffer would have dropped a neighbour."""
+    """A fixed-capacity contact buffer would have dropped a neighbour.
+    field: the scene key of that capacity; needed: the count it had to hold."""
+
+    def __init__(self, message: str, field: str = "", needed: int = 0):
+        super().__init__(message)
+        self.field, self.needed = field, int(needed)
 
 
 class InstabilityError(TiceboomError, RuntimeError):

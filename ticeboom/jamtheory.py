@@ -33,12 +33,12 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from .errors import SceneError
 from .materials import RHO_ICE, RHO_WATER
 from .measure import cover_extent
+from .output import open_run
 
 
 @dataclass
@@ -76,7 +76,7 @@ def equilibrium_snapshot(path) -> dict:
         path = path / "run.h5"
     if not path.is_file():
         raise SceneError("run", str(path), "a run.h5 written by `ticeboom run`")
-    with h5py.File(path, "r") as f:
+    with open_run(path) as f:
         keys = [k for k in sorted(f["snapshots"]) if "contacts" in f["snapshots"][k]]
         if not keys:
             raise SceneError("run", str(path), "a run with an 'end of run' snapshot (the run did not finish)")

@@ -28,6 +28,14 @@ The file is open only while it is written (RunWriter), so a run that
 stops at any moment leaves a readable record up to its last write; the
 root attribute `complete` is 1 once the summary is in. A resumed run
 (--resume) continues the same file from its checkpoint.
+
+Reading a run that is still going: open the file with
+`open_run(path)` (h5py's `locking=False`), as every reader in ticeboom
+does. A program that holds it open with HDF5's default lock (h5py.File(path,
+"r"), HDFView) blocks the writer; the writer then keeps its series rows
+in memory and writes them at its next chance, and waits up to LOCK_WAIT_S
+for a snapshot or the summary before it stops with an error naming the
+file. The run itself goes on either way.
 """
 from __future__ import annotations
 
@@ -48,6 +56,22 @@ VECTORS = {"anchor_left": "N", "anchor_right": "N"}
 
 
 _MISSING = (np.nan, np.full(3, np.nan))       # a row without the key (from a checkpoint of older code)
+LOCK_WAIT_S = 60.0                            # s a snapshot or the summary waits for a reader's lock
+
+
+def open_run(path) -> h5py.File:
+    """run.h5 for reading without HDF5's file lock, so that a run still
+    writing it is never blocked (module docstring)."""
+    return h5py.File(path, "r", locking=False)
+
+
+class _Locked(OutputError):
+    """Another program holds run.h5 with HDF5's lock."""
+
+
+def _is_lock_error(e: OSError) -> bool:
+    m = str(e).lower()
+    return "lock" in m and ("unavailable" in m or "errno = 11" in m or "errno = 35" in m)
 
 
 def _add_series(f, rows: int):
@@ -127,12 +151,27 @@ class RunWriter:
         return self
 
     @contextmanager
-    def _open(self, mode: str = "a"):
-        try:
-            f = h5py.File(self.path, mode)
-        except OSError as e:
-            raise OutputError(f"cannot open {self.path} for writing: {e}"
-                              f"{_SPACE_HINT if 'space' in str(e).lower() else ''}") from None
+    def _open(self, mode: str = "a", wait_s: float | None = None):
+        """The file for writing; while another program holds its lock, retry
+        for wait_s seconds (default LOCK_WAIT_S), then raise _Locked."""
+        wait_s = LOCK_WAIT_S if wait_s is None else wait_s
+        t0 = time.perf_counter()
+        pause = 0.05
+        while True:
+            try:
+                f = h5py.File(self.path, mode)
+                break
+            except OSError as e:
+                if _is_lock_error(e):
+                    if time.perf_counter() - t0 < wait_s:
+                        time.sleep(pause)
+                        pause = min(2 * pause, 2.0)
+                        continue
+                    raise _Locked(f"cannot write {self.path}: another program holds it open with HDF5's file lock "
+                                  f"(close it, or open the file with ticeboom.output.open_run / "
+                                  f"h5py.File(path, 'r', locking=False)); waited {wait_s:.0f} s") from None
+                raise OutputError(f"cannot open {self.path} for writing: {e}"
+                                  f"{_SPACE_HINT if 'space' in str(e).lower() else ''}") from None
         try:
             yield f
         except OutputError:
@@ -149,13 +188,16 @@ class RunWriter:
     def add_row(self, row: dict):
         self.pending.append(row)
         if time.perf_counter() - self.last_flush >= self.flush_s:
-            self.flush()
+            try:
+                self.flush(wait_s=0.0)
+            except _Locked:                 # a reader holds the lock: the rows wait for the next flush
+                self.last_flush = time.perf_counter()
 
-    def flush(self):
+    def flush(self, wait_s: float | None = None):
         """Write the buffered series rows."""
         if not self.pending:
             return
-        with self._open() as f:
+        with self._open(wait_s=wait_s) as f:
             n = self.rows + len(self.pending)
             for k in [*SERIES, *VECTORS]:
                 d = f[f"series/{k}"]
@@ -212,12 +254,12 @@ _SPACE_HINT = ("; free some disk space and continue the run with --resume (the l
 
 def read_series(path) -> dict[str, np.ndarray]:
     """All /series datasets of a run.h5 as numpy arrays."""
-    with h5py.File(path, "r") as f:
+    with open_run(path) as f:
         return {k: f["series"][k][()] for k in f["series"]}
 
 
 def snapshot_names(path) -> list[tuple[str, float, str]]:
     """(group name, time [s], label) of every snapshot, in order."""
-    with h5py.File(path, "r") as f:
+    with open_run(path) as f:
         return [(f"snapshots/{k}", float(f["snapshots"][k].attrs["time"]), str(f["snapshots"][k].attrs["label"]))
                 for k in sorted(f["snapshots"])]

@@ -50,6 +50,7 @@ import h5py
 import numpy as np
 
 from .errors import SceneError
+from .output import open_run
 
 VIEWS = ("fig3", "plan", "side")
 QUANTITIES = {            # color_by: (scalar bar title, colour map)
@@ -605,7 +606,7 @@ def render_run(run_dir_or_h5, out_dir=None, view: str = "fig3", color_by: str = 
         raise SceneError("color_by", color_by, f"one of {', '.join(QUANTITIES)}")
     size = _check_size(size, movie)
     out = Path(out_dir) if out_dir is not None else h5.parent / "frames"
-    with h5py.File(h5, "r") as f:
+    with open_run(h5) as f:
         scene = read_scene(f)
         names = select_snapshots(f, t_range, every, labels)
         cam = _camera_from(camera, view, scene, size, x_window)
@@ -719,7 +720,7 @@ def export_vtk(run_dir_or_h5, out_dir=None) -> Path:
     out = Path(out_dir) if out_dir is not None else h5.parent / "vtk"
     out.mkdir(parents=True, exist_ok=True)
     floe_entries, boom_entries = [], []
-    with h5py.File(h5, "r") as f:
+    with open_run(h5) as f:
         scene = read_scene(f)
         walls_mesh(scene).save(str(out / "walls.vtp"))
         for name in select_snapshots(f):

@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from .checkpoint import NAME as CHECKPOINT, read_checkpoint, write_checkpoint
-from .errors import InstabilityError, OutputError, OutputExistsError, SceneError
+from .errors import ContactOverflowError, InstabilityError, OutputError, OutputExistsError, SceneError
 from .flume import build_flume, wall_margin
 from .measure import CoverExtent, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
@@ -483,7 +483,8 @@ class FlumeRun:
             boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
             energy_balance_error=e.balance_error, sim_time_s=sim.time,
             wall_time_s=st.wall_before + time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
-            rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max)
+            rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max,
+            max_neighbours=c.numerics.max_neighbours)
         self.writer.close(summary, complete)
         tmp = self.out / "summary.json.tmp"                # written last, atomically: its presence means done
         tmp.write_text(json.dumps(summary, indent=1))
@@ -514,6 +515,15 @@ class FlumeRun:
         sys.stderr.flush()
 
 
+GROW_TIMES = 4             # pair-slot growths a run may take (module docstring)
+MAX_SLOTS = 256            # the scene file's bound on numerics.max_neighbours
+
+
+def grown_slots(now: int, needed: int) -> int:
+    """Pair slots to continue with after a body needed `needed` of `now`."""
+    return min(MAX_SLOTS, max(needed + 8, math.ceil(1.5 * now)))
+
+
 def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True,
              resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
     """Run a validated case; write out/run.h5, out/summary.json, out/forces.png
@@ -523,8 +533,22 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
     unless overwrite (start again) or resume (continue from its checkpoint;
     a finished run returns its summary; no checkpoint: start again).
     wall_limit [s]: stop cleanly with a checkpoint after this much wall
-    time (a batch job's limit); resume continues it."""
-    return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit).run()
+    time (a batch job's limit); resume continues it (each continuation
+    after a pair-slot growth gets the whole limit again).
+    Too few pair slots: continued with more (module docstring)."""
+    import dataclasses
+    for grown in range(GROW_TIMES + 1):
+        try:
+            return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit).run()
+        except ContactOverflowError as e:
+            now = case.numerics.max_neighbours
+            if e.field != "numerics.max_neighbours" or grown == GROW_TIMES or now >= MAX_SLOTS:
+                raise
+            more = grown_slots(now, e.needed)
+            sys.stderr.write(f"\nticeboom: {e}\nticeboom: continuing from the last checkpoint with "
+                             f"numerics.max_neighbours = {more} (the same run as with {more} slots from the start)\n")
+            case = dataclasses.replace(case, numerics=dataclasses.replace(case.numerics, max_neighbours=more))
+            resume, overwrite = True, False
 
 
 def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True,

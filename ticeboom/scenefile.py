@@ -193,7 +193,7 @@ RULES = {
     "numerics.reuse_distance": (lambda v: 0 <= v <= 1e-3, "0 (off) to 1e-3 m"),
     "ice.max_floes": (lambda v: 1 <= v <= 200_000, "1 to 200000"),
     "output.probes": (lambda v: 0 <= v <= 1_000_000, "0 to 1e6"),
-    "numerics.max_neighbours": (lambda v: 4 <= v <= 256, "4 to 256"),
+    "numerics.max_neighbours": (lambda v: 2 <= v <= 256, "2 to 256"),
 }
 
 

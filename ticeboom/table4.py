@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import open_run
 from .paper_data import table4_row
 from .scenefile import load_case
 from .sweep import summary_complete
@@ -37,10 +38,9 @@ def physics_changes(run_dir: Path) -> str:
     start and outputs are not physics and are not listed."""
     import tomllib
 
-    import h5py
 
     from .scenefile import case_from_dict, case_to_dict
-    with h5py.File(Path(run_dir) / "run.h5", "r") as f:
+    with open_run(Path(run_dir) / "run.h5") as f:
         case = json.loads(f.attrs["case_json"])
         base = case_to_dict(case_from_dict(tomllib.loads(f.attrs["scene_toml"])))
     out = []
@@ -102,11 +102,10 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
 def _start_of(case_dir: Path, default: str) -> str:
     """The feed start the runs of a case used (from their run.h5 parameters):
     one word when all agree, else each seed's ("seed1 prefill, seed2 feed")."""
-    import h5py
     starts = {}
     for d in sorted(case_dir.glob("seed*")):
         if (d / "run.h5").is_file():
-            with h5py.File(d / "run.h5", "r") as f:
+            with open_run(d / "run.h5") as f:
                 starts[d.name] = json.loads(f.attrs["case_json"])["feed"]["start"]
     if not starts:
         return default

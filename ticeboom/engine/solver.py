@@ -549,11 +549,13 @@ class Simulation:
         if ov[0] > self.max_pairs or ov[1] > self.max_pairs:
             raise ContactOverflowError(
                 f"a body has {max(ov[0], ov[1])} neighbours within reach but "
-                f"numerics.max_neighbours = {self.max_pairs}; raise it (step {self.step_count})")
+                f"numerics.max_neighbours = {self.max_pairs}; raise it (step {self.step_count})",
+                field="numerics.max_neighbours", needed=max(ov[0], ov[1]))
         if ov[2] > self.max_spairs:
             raise ContactOverflowError(
                 f"a body has {ov[2]} static segments within reach but "
-                f"numerics.max_static_neighbours = {self.max_spairs}; raise it (step {self.step_count})")
+                f"numerics.max_static_neighbours = {self.max_spairs}; raise it (step {self.step_count})",
+                field="numerics.max_static_neighbours", needed=ov[2])
 
     def advance(self, steps: int, loads: bool = True):
         """Advance `steps` steps of dt. Returns the loads on the static bodies
