@@ -11,7 +11,7 @@ from ticeboom import SceneBuilder, SceneError
 from ticeboom.buoyancy_tables import draft_flat
 from ticeboom.flume import boom_layout, build_flume
 from ticeboom.materials import PAPER_R1, PAPER_R2, add_paper_materials
-from ticeboom.measure import CoverExtent, cover_extent, probe_thickness
+from ticeboom.measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_thickness
 from ticeboom.paper_data import TABLE4
 from ticeboom.run import run_case
 from ticeboom.scenefile import case_from_dict, load_case
@@ -185,6 +185,23 @@ def short_runs(tmp_path_factory):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
+def test_boom_crossings_under_and_over():
+    """The boom line runs through the log centres and the wall anchors; a
+    floe that crosses it is under when its centre is below the logs' axis."""
+    logs = np.array([[5.3, 1.5, 0.002], [5.4, 1.0, -0.001], [5.3, 0.5, 0.0]])      # an arc, unsorted in y
+    before = np.array([[5.25, 1.0, -0.006], [5.25, 1.0, -0.006], [5.02, 0.1, -0.04], [5.35, 1.5, -0.006]])
+    after = np.array([[5.45, 1.0, -0.030], [5.45, 1.0, 0.010], [5.10, 0.1, -0.04], [5.36, 1.5, -0.006]])
+    s0, _ = boom_side(before, logs, 2.0, 5.0)
+    s1, z_axis = boom_side(after, logs, 2.0, 5.0)
+    assert s0.tolist() == [-1, -1, -1, 1]
+    # floe 2 near the wall: the line there runs from the anchor (5.0, 0) to the log at y = 0.5 (x = 5.06 at y = 0.1)
+    assert s1.tolist() == [1, 1, 1, 1]
+    assert np.allclose(z_axis[:2], -0.001) and np.isclose(z_axis[2], 0.0)
+    under, over = boom_crossings(s0, s1, after[:, 2], z_axis)
+    assert under.tolist() == [True, False, True, False]          # floe 3 was already downstream
+    assert over.tolist() == [False, True, False, False]
+
+
 def test_short_flume_partition_balance_and_outputs(short_runs):
     rough, d_rough = short_runs["rough"]
     smooth, _ = short_runs["smooth"]
@@ -197,6 +214,7 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
         assert 0.01 < s["H2_m"] < 0.06 and s["length_m"] > 1.0
         # a boom that holds floats at its rest height: ice riding under it would lift it
         assert abs(s["boom_heave_m"]) < 0.003 and s["boom_heave_max_m"] < 0.01, s
+        assert s["floes_passed_under"] == s["floes_passed_over"] == 0, s       # nothing crossed the boom line
     share = lambda s: s["wall_force_N"] / (s["wall_force_N"] + s["boom_force_N"])  # noqa: E731
     # rough walls take a much larger share of the load than smooth ones, and
     # with smooth walls the boom carries more than the walls (as in Table 4).

@@ -1,4 +1,5 @@
-"""Measurements on a flume state: cover extent and probed thickness.
+"""Measurements on a flume state: cover extent, probed thickness, and the
+floes that cross the boom line (under or over the logs).
 
 Pure numpy on arrays of floe centres, normals and shapes, so they work the
 same on a live Simulation and on snapshots read back from run.h5.
@@ -45,6 +46,29 @@ def cover_extent(x: np.ndarray, rho: float, width: float, bin_m: float = 0.25, d
         k -= 1
     edge = float(xs[idx == k].min() - rho) if np.any(idx == k) else lo + k * bin_m
     return CoverExtent(edge, head)
+
+
+def boom_side(x: np.ndarray, logs: np.ndarray, width: float, anchor_x: float) -> tuple[np.ndarray, np.ndarray]:
+    """For floe centres x (k, 3): which side of the boom line each is on
+    (-1 upstream, +1 downstream) and the height of the boom's axis at its y
+    [m]. The boom line runs through the log centres `logs` (n, 3), sorted by
+    y, and the anchors (anchor_x, 0) and (anchor_x, width) at the walls;
+    the axis height at the walls is that of the end logs."""
+    o = np.argsort(logs[:, 1])
+    ys = np.concatenate([[0.0], logs[o, 1], [width]])
+    xs = np.concatenate([[anchor_x], logs[o, 0], [anchor_x]])
+    zs = np.concatenate([[logs[o[0], 2]], logs[o, 2], [logs[o[-1], 2]]])
+    side = np.where(x[:, 0] > np.interp(x[:, 1], ys, xs), 1, -1).astype(np.int8)
+    return side, np.interp(x[:, 1], ys, zs)
+
+
+def boom_crossings(before: np.ndarray, side: np.ndarray, z: np.ndarray, z_axis: np.ndarray) -> tuple[np.ndarray,
+                                                                                                    np.ndarray]:
+    """Floes that went from upstream (before = -1) to downstream (side = +1)
+    of the boom line since the last look, split into (under, over): under
+    when the floe's centre z is below the boom's axis height there."""
+    crossed = (before == -1) & (side == 1)
+    return crossed & (z < z_axis), crossed & (z >= z_axis)
 
 
 def probe_thickness(x: np.ndarray, normal: np.ndarray, R1: float, R2: float, points: np.ndarray,

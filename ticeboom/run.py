@@ -57,7 +57,7 @@ import numpy as np
 from .checkpoint import NAME as CHECKPOINT, read_checkpoint, write_checkpoint
 from .errors import ContactOverflowError, InstabilityError, OutputError, OutputExistsError, SceneError
 from .flume import build_flume, wall_margin
-from .measure import CoverExtent, cover_extent, probe_points, probe_thickness
+from .measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
 from .scenefile import Case, case_to_dict, load_case
 
@@ -91,6 +91,10 @@ class RunState:
     next_checkpoint: float = 0.0
     last_feed: float = -1e9
     wall_before: float = 0.0               # wall time of earlier sessions of a resumed run [s]
+    passed_under: int = 0                  # floes whose centre crossed the boom line below the logs' axis
+    passed_over: int = 0                   # ... at or above it
+    boom_side: np.ndarray | None = None    # per body at the last row: -1 upstream, +1 downstream, 0 inactive
+    crossed: np.ndarray | None = None      # per body: already counted as under or over
 
 
 OUTPUTS = ("run.h5", "summary.json", CHECKPOINT, "forces.png")
@@ -367,6 +371,7 @@ class FlumeRun:
         self.remove_outflow(x, s["active"])                                    # remove
         passed_now = int(np.count_nonzero(act & (x[:, 0] > lay.boom_apex_x + 0.3)))   # measure
         st.passed = max(st.passed, passed_now + st.removed)
+        self.count_crossings(x, act)
         F = self.forces(L)
         ext = cover_extent(x[act], rho, c.channel.width)
         speed = float(np.linalg.norm(s["v"][act], axis=1).mean()) if act.any() else 0.0
@@ -382,6 +387,25 @@ class FlumeRun:
             st.next_snapshot += c.output.snapshot_interval
         self._progress(t, st.t_max, int(act.sum()))
         return self.decide(t, x, act, ext, speed, s)
+
+    def count_crossings(self, x, act):
+        """Floes that crossed the boom line since the last row, under or over
+        the logs (measure.boom_crossings); each floe counts once, a slot
+        taken by a new floe counts afresh."""
+        lay, st = self.layout, self.st
+        if not len(lay.boom):
+            return
+        side, z_axis = boom_side(x, x[lay.boom], self.case.channel.width, self.case.channel.boom_x)
+        side = np.where(act, side, 0).astype(np.int8)
+        if st.boom_side is not None and len(st.boom_side) == len(side):   # (a checkpoint of older code: None)
+            st.crossed &= ~((st.boom_side == 0) & (side != 0))
+            under, over = boom_crossings(st.boom_side, side, x[:, 2], z_axis)
+            st.passed_under += int((under & ~st.crossed).sum())
+            st.passed_over += int((over & ~st.crossed).sum())
+            st.crossed |= under | over
+        else:
+            st.crossed = np.zeros(len(side), bool)
+        st.boom_side = side
 
     def boom_heave(self, x) -> float:
         """Highest rise of a log's axis above its floating rest height [m]:
@@ -480,6 +504,7 @@ class FlumeRun:
             length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
             phase1_length_m=st.cover1.length_m if st.cover1 else float("nan"),
             floe_count=int(act.sum()), floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
+            floes_passed_under=st.passed_under, floes_passed_over=st.passed_over,
             boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
             energy_balance_error=e.balance_error, sim_time_s=sim.time,
             wall_time_s=st.wall_before + time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
