@@ -123,6 +123,21 @@ def test_visibility_rule_and_section_total():
         assert np.allclose(fx[vis == 1], fx[0])
 
 
+def test_visibility_sees_a_floe_below_beyond_the_skin():
+    """A floe 40 mm above another (a gap wider than any skin: no contact is
+    possible before the next rebuild) is still covered from the bed; one
+    offset horizontally by more than the lower floe's radius is not."""
+    gap = 0.04
+    for dx, covered in ((0.0, True), (0.06, True), (0.075, False)):
+        sb = water_builder(cd=0.05, vw=0.1, x_range=(0.0, 1.0))
+        sb.add_floes([[0.5, 0.5, ZC], [0.5 + dx, 0.5, ZC + 2 * R2 + gap]], R1, R2)
+        sim = sb.build()
+        assert sim.skin[None] < gap
+        sim.advance(2, loads=False)
+        vis = sim.body_vis.to_numpy()
+        assert vis[0] == 1 and vis[1] == (0 if covered else 1), (dx, vis)
+
+
 def test_cd_and_vw_change_during_a_run():
     sb = water_builder(cd=0.05, vw=0.15)
     sb.add_floes([[0.0, 0.5, ZC]], R1, R2)

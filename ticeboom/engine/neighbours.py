@@ -96,6 +96,23 @@ def may_touch(s: ti.template(), i, j, skin) -> ti.i32:
 
 
 @ti.func
+def may_cover(s: ti.template(), i, j, skin) -> ti.i32:
+    """Could one of two disks cover the vertical line through the other's
+    centre before the next rebuild (Eq. 4's visibility from the bed,
+    water.visible_from_bed, looks at list partners)? Centres within
+    max(R1 + R2) + skin horizontally, inside the bounding-sphere reach.
+    Such a pair stays in the lists even where the slab test of may_touch
+    rules out a contact: floes stacked with a gap wider than the skin."""
+    ok = 0
+    if s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
+        d = s.body_x[j] - s.body_x[i]
+        r = ti.max(s.body_rho[i], s.body_rho[j]) + skin
+        if d[0] * d[0] + d[1] * d[1] <= r * r and d.norm() < s.body_rho[i] + s.body_rho[j] + skin:
+            ok = 1
+    return ok
+
+
+@ti.func
 def build_lists(s: ti.template(), i, skin):
     """Stage R4: the half list of body i (sorted by j), its static segments,
     history carried from the old lists, reverse entries on the partners."""
@@ -107,7 +124,7 @@ def build_lists(s: ti.template(), i, skin):
             cell = cell_index(s, c)
             for r in range(s.cell_start[cell], s.cell_start[cell + 1]):
                 j = s.cell_items[r]
-                if j > i and may_touch(s, i, j, skin):
+                if j > i and (may_touch(s, i, j, skin) or may_cover(s, i, j, skin)):
                     if cnt < s.max_pairs:
                         # insertion keeps the list sorted by j
                         k = cnt
