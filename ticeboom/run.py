@@ -49,7 +49,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -561,7 +561,6 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
     time (a batch job's limit); resume continues it (each continuation
     after a pair-slot growth gets the whole limit again).
     Too few pair slots: continued with more (module docstring)."""
-    import dataclasses
     for grown in range(GROW_TIMES + 1):
         try:
             return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit).run()
@@ -572,7 +571,7 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
             more = grown_slots(now, e.needed)
             sys.stderr.write(f"\nticeboom: {e}\nticeboom: continuing from the last checkpoint with "
                              f"numerics.max_neighbours = {more} (the same run as with {more} slots from the start)\n")
-            case = dataclasses.replace(case, numerics=dataclasses.replace(case.numerics, max_neighbours=more))
+            case = replace(case, numerics=replace(case.numerics, max_neighbours=more))
             resume, overwrite = True, False
 
 
