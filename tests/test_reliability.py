@@ -284,8 +284,12 @@ def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path
     p, ref, _ = reference
     build = Simulation._rebuild
 
+    grown_builds = []                            # steps of the list builds with 17 slots
+
     def rebuild(self):
         build(self)
+        if self.max_pairs == 17:
+            grown_builds.append(self.step_count)
         if self.max_pairs == 3 and self.step_count >= 2500:
             raise ContactOverflowError("a body has 9 neighbours within reach but numerics.max_neighbours = 3",
                                        field="numerics.max_neighbours", needed=9)
@@ -293,6 +297,8 @@ def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path
     s = run_scene_file(p, tmp_path / "mid", {"numerics.max_neighbours": 3}, progress=False, render_final=False)
     assert "continuing from the last checkpoint with numerics.max_neighbours = 17" in capsys.readouterr().err
     assert s["max_neighbours"] == 17
+    # continued from a checkpoint (the build at step 0 comes before the restore), not started again
+    assert grown_builds and all(k == 0 or k >= 1000 for k in grown_builds) and max(grown_builds) >= 1000
     assert_same_run(ref, tmp_path / "mid")
 
 
