@@ -257,6 +257,19 @@ def test_contact_overflow_stops_with_a_clear_message():
         sb.build()
 
 
+def test_static_segment_overflow_names_its_own_field():
+    # three roughness cylinders around one floe, room for two
+    sb = builder(dt=1e-3, max_static_neighbours=2)
+    sb.add_floes([[0, 0, 0]], R1, R2)
+    for k in range(3):
+        a = 2 * np.pi * k / 3
+        xy = (0.08 * np.cos(a), 0.08 * np.sin(a))
+        sb.add_static_segment((*xy, -0.1), (*xy, 0.05), 0.02, "wall")
+    with pytest.raises(tb.ContactOverflowError, match="numerics.max_static_neighbours = 2") as err:
+        sb.build()
+    assert err.value.field == "numerics.max_static_neighbours" and err.value.needed == 3
+
+
 @pytest.mark.parametrize("kw, field", [
     (dict(R1=-0.1), "floes.R1"), (dict(R2=0.0), "floes.R2"), (dict(x=np.zeros((2, 2))), "floes.x"),
     (dict(x=np.full((1, 3), np.nan)), "floes.x"), (dict(material="steel"), "material")])

@@ -96,6 +96,7 @@ BAD = [  # (replace, by, the field named in the message)
     ("sag = 0.2", "sag = 0.2\nsegment_length = 0.02", "boom.segment_diameter"),
     ("average = 0.5", "average = 5.0", "run.average"),
     ("[numerics]", "[numerics]\nmax_neighbours = 1000", "numerics.max_neighbours"),
+    ("[numerics]", "[numerics]\nmax_static_neighbours = 0", "numerics.max_static_neighbours"),
     ("width = 0.6", "width = 0.6\ndepth = 0.01", "ice.thickness"),          # ice thicker than the water
     ("[channel]", "channel = [", "scene"),                                  # not TOML
     ("skin = 0.008", 'skin = 0.008\nrotation = "rk4"', "numerics.rotation"),

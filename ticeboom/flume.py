@@ -89,7 +89,7 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     ch, wat, ice, bm, fd = case.channel, case.water, case.ice, case.boom, case.feed
     rng = np.random.default_rng(case.seed)
     num = Numerics(dt=case.numerics.dt, skin=case.numerics.skin, max_neighbours=case.numerics.max_neighbours,
-                   check_stability=case.numerics.check_dt,
+                   max_static_neighbours=case.numerics.max_static_neighbours, check_stability=case.numerics.check_dt,
                    rotation=RotationScheme[case.numerics.rotation.upper()],
                    reuse_distance=case.numerics.reuse_distance)
     sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.friction.edge_rule.upper()]), numerics=num)

@@ -18,7 +18,7 @@ naming the file, the key, the value and what is allowed. SI units.
                 cable_stiffness, cable_damping
     [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing
     [run]       phase1_max, phase2_max, rest_speed, rest_hold, average, fail_fraction, settle
-    [numerics]  dt, skin, max_neighbours, threads, energy_tolerance, check_dt, rotation, reuse_distance
+    [numerics]  dt, skin, max_neighbours, max_static_neighbours, threads, energy_tolerance, check_dt, rotation, reuse_distance
     [output]    series_interval, snapshot_interval, probes, probe_diameter, checkpoint_interval
 """
 from __future__ import annotations
@@ -122,6 +122,7 @@ class NumericsTable:
     dt: float = 1e-3
     skin: float = 0.012                   # m: drifting ice moves 0.2 mm a step; a wide skin means few rebuilds
     max_neighbours: int = 32
+    max_static_neighbours: int = 8        # static segments (wall cylinders, within reach) per body
     threads: int = 0                      # 0: Taichi's default
     energy_tolerance: float = 0.05        # the run stops if the energy balance error exceeds this [-]
     check_dt: bool = True                 # refuse dt above the stability limit (false: stress tests only)
@@ -194,6 +195,7 @@ RULES = {
     "ice.max_floes": (lambda v: 1 <= v <= 200_000, "1 to 200000"),
     "output.probes": (lambda v: 0 <= v <= 1_000_000, "0 to 1e6"),
     "numerics.max_neighbours": (lambda v: 2 <= v <= 256, "2 to 256"),
+    "numerics.max_static_neighbours": (lambda v: 1 <= v <= 64, "1 to 64"),
 }
 
 

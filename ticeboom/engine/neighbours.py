@@ -77,38 +77,45 @@ def save_old_lists(s: ti.template(), i):
 
 
 @ti.func
+def within_reach(s: ti.template(), i, j, d, skin) -> ti.i32:
+    """Bounding spheres of i and j (centre offset d = xj - xi) within skin."""
+    return d.norm() < s.body_rho[i] + s.body_rho[j] + skin
+
+
+@ti.func
+def slabs_overlap(s: ti.template(), i, j, d, skin) -> ti.i32:
+    """Two disks: |d.ni| <= R2i + R1j |ni x nj| + R2j + skin, both ways."""
+    ni = s.body_n[i]
+    nj = s.body_n[j]
+    sn = ni.cross(nj).norm()
+    return ti.abs(d.dot(ni)) <= s.body_R2[i] + s.body_R1[j] * sn + s.body_R2[j] + skin and \
+        ti.abs(d.dot(nj)) <= s.body_R2[j] + s.body_R1[i] * sn + s.body_R2[i] + skin
+
+
+@ti.func
 def may_touch(s: ti.template(), i, j, skin) -> ti.i32:
     """Could bodies i and j touch before the next rebuild? Bounding spheres,
-    then for two disks the slab test |(xj - xi).ni| <= R2i + R1j |ni x nj| + R2j + skin."""
-    xi = s.body_x[i]
-    xj = s.body_x[j]
-    d = xj - xi
-    ok = d.norm() < s.body_rho[i] + s.body_rho[j] + skin
+    then for two disks the slab test."""
+    d = s.body_x[j] - s.body_x[i]
+    ok = within_reach(s, i, j, d, skin)
     if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
-        ni = s.body_n[i]
-        nj = s.body_n[j]
-        sn = ni.cross(nj).norm()
-        if ti.abs(d.dot(ni)) > s.body_R2[i] + s.body_R1[j] * sn + s.body_R2[j] + skin:
-            ok = False
-        if ti.abs(d.dot(nj)) > s.body_R2[j] + s.body_R1[i] * sn + s.body_R2[i] + skin:
-            ok = False
+        ok = slabs_overlap(s, i, j, d, skin)
     return ok
 
 
 @ti.func
-def may_cover(s: ti.template(), i, j, skin) -> ti.i32:
-    """Could one of two disks cover the vertical line through the other's
-    centre before the next rebuild (Eq. 4's visibility from the bed,
-    water.visible_from_bed, looks at list partners)? Centres within
-    max(R1 + R2) + skin horizontally, inside the bounding-sphere reach.
-    Such a pair stays in the lists even where the slab test of may_touch
-    rules out a contact: floes stacked with a gap wider than the skin."""
-    ok = 0
-    if s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
-        d = s.body_x[j] - s.body_x[i]
+def keep_pair(s: ti.template(), i, j, skin) -> ti.i32:
+    """Does the pair (i, j) go into the lists? Within reach, and for two
+    disks either they may touch (the slab test), or one may cover the
+    vertical line through the other's centre before the next rebuild
+    (Eq. 4's visibility from the bed, water.visible_from_bed, looks at list
+    partners): centres within max(R1 + R2) + skin horizontally. The second
+    keeps floes stacked with a gap wider than the skin."""
+    d = s.body_x[j] - s.body_x[i]
+    ok = within_reach(s, i, j, d, skin)
+    if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
         r = ti.max(s.body_rho[i], s.body_rho[j]) + skin
-        if d[0] * d[0] + d[1] * d[1] <= r * r and d.norm() < s.body_rho[i] + s.body_rho[j] + skin:
-            ok = 1
+        ok = d[0] * d[0] + d[1] * d[1] <= r * r or slabs_overlap(s, i, j, d, skin)
     return ok
 
 
@@ -124,7 +131,7 @@ def build_lists(s: ti.template(), i, skin):
             cell = cell_index(s, c)
             for r in range(s.cell_start[cell], s.cell_start[cell + 1]):
                 j = s.cell_items[r]
-                if j > i and (may_touch(s, i, j, skin) or may_cover(s, i, j, skin)):
+                if j > i and keep_pair(s, i, j, skin):
                     if cnt < s.max_pairs:
                         # insertion keeps the list sorted by j
                         k = cnt

@@ -69,7 +69,7 @@ def visible_from_bed(s: ti.template(), i, x) -> ti.i32:
     centre of floe i (paper: "visible from a point on the channel bed directly
     beneath the floe"). Neighbours are the Verlet-list partners: the lists
     keep every disk whose centre is within max(R1 + R2) + skin horizontally
-    (neighbours.may_cover), so a floe below is seen up to the bounding-sphere
+    (neighbours.keep_pair), so a floe below is seen up to the bounding-sphere
     reach (about 130 mm down for the paper's floes) even when no contact is
     possible."""
     vis = 1
