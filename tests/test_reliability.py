@@ -261,6 +261,24 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
 
 
 @pytest.mark.xdist_group("tiny_reference")
+def test_resume_may_raise_the_energy_tolerance_and_gives_the_same_run(reference, tmp_path, monkeypatch):
+    """The energy guard's threshold only decides when a run stops, so a
+    resume may raise it (a run stopped by a slow drift of the balance error
+    continues); lowering it is refused. The run is the uninterrupted one."""
+    p, ref, _ = reference
+    out = tmp_path / "tol"
+    calls = iter(range(10**6))
+    monkeypatch.setattr("ticeboom.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
+    first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
+    monkeypatch.undo()
+    assert first["stop_reason"].startswith("interrupted (wall limit)")
+    with pytest.raises(SceneError, match=r"changed since it was written: numerics\.energy_tolerance"):
+        run_scene_file(p, out, {"numerics.energy_tolerance": 0.01}, progress=False, render_final=False, resume=True)
+    run_scene_file(p, out, {"numerics.energy_tolerance": 0.2}, progress=False, render_final=False, resume=True)
+    assert_same_run(ref, out)
+
+
+@pytest.mark.xdist_group("tiny_reference")
 def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, capsys):
     """Two slots are too few from the first list build: the run starts again
     with more and is the reference's (32 slots), bit for bit; the summary

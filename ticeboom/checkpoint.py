@@ -56,17 +56,20 @@ def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case
 LEGACY = {("numerics", "reuse_distance"): 0.0}
 
 
-# Capacities that a resume may raise (never lower): they size the pair lists
-# and change no result, so a run stopped by ContactOverflowError resumes with
-# --set numerics.max_neighbours=N.
-GROWABLE = {("numerics", "max_neighbours")}
+# Values that a resume may raise (never lower), because they change no
+# result up to the point where the run stopped: the pair-list capacity (a run
+# stopped by ContactOverflowError resumes with --set numerics.max_neighbours=N)
+# and the energy guard's threshold (a run stopped by a slow drift of the
+# balance error resumes with --set numerics.energy_tolerance=0.1).
+GROWABLE = {("numerics", "max_neighbours"), ("numerics", "energy_tolerance")}
 
 
 def _grown(saved: dict, now: dict) -> dict:
     """`saved` with each GROWABLE key that `now` raises set to the new value."""
     for t, k in GROWABLE:
         old, new = saved.get(t, {}).get(k), now.get(t, {}).get(k)
-        if isinstance(old, int) and isinstance(new, int) and new > old:
+        if (type(old) is type(new) and isinstance(old, (int, float)) and not isinstance(old, bool)
+                and new > old):
             saved[t][k] = new
     return saved
 

@@ -456,7 +456,8 @@ class FlumeRun:
                 f"step {self.sim.step_count} (t = {self.sim.time:.6g} s): the energy balance error {err:.3g} "
                 f"exceeds numerics.energy_tolerance = {tol}; the fastest body is {int(np.argmax(v))} at "
                 f"{v.max():.3g} m/s; the likely cause is a time step too large for the contact stiffness "
-                f"(numerics.dt = {self.dt} s)")
+                f"(numerics.dt = {self.dt} s). If the error grew slowly and nothing ran away, "
+                f"--resume --set numerics.energy_tolerance=... continues from the last checkpoint")
 
     def _end_phase1(self, t, s, ext):
         c, sim, st = self.case, self.sim, self.st
