@@ -261,20 +261,28 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
 
 
 @pytest.mark.xdist_group("tiny_reference")
-def test_resume_may_raise_the_energy_tolerance_and_gives_the_same_run(reference, tmp_path, monkeypatch):
-    """The energy guard's threshold only decides when a run stops, so a
-    resume may raise it (a run stopped by a slow drift of the balance error
-    continues); lowering it is refused. The run is the uninterrupted one."""
-    p, ref, _ = reference
+def test_resume_may_raise_the_stopping_rules_and_gives_the_same_run(reference, tmp_path, monkeypatch):
+    """The energy guard's threshold and the length of Phase 2 only decide
+    when a run stops, so a resume may raise them (a run stopped by a slow
+    drift of the balance error, or a jam still creeping, continues);
+    lowering them is refused. The run is the one that the raised values
+    give from the start."""
+    p, _, _ = reference
+    longer = {"run.phase2_max": 4.0}
+    ref = tmp_path / "ref"
+    run_scene_file(p, ref, longer, progress=False, render_final=False)
     out = tmp_path / "tol"
     calls = iter(range(10**6))
     monkeypatch.setattr("ticeboom.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
     monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)")
-    with pytest.raises(SceneError, match=r"changed since it was written: numerics\.energy_tolerance"):
-        run_scene_file(p, out, {"numerics.energy_tolerance": 0.01}, progress=False, render_final=False, resume=True)
-    run_scene_file(p, out, {"numerics.energy_tolerance": 0.2}, progress=False, render_final=False, resume=True)
+    for key, value in (("numerics.energy_tolerance", 0.01), ("run.phase2_max", 2.0)):
+        with pytest.raises(SceneError, match=rf"changed since it was written: {key.replace('.', '[.]')}"):
+            run_scene_file(p, out, {key: value}, progress=False, render_final=False, resume=True)
+    s = run_scene_file(p, out, {"numerics.energy_tolerance": 0.2, **longer}, progress=False, render_final=False,
+                       resume=True)
+    assert s["sim_time_s"] > first["sim_time_s"]
     assert_same_run(ref, out)
 
 

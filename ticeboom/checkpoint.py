@@ -59,9 +59,10 @@ LEGACY = {("numerics", "reuse_distance"): 0.0}
 # Values that a resume may raise (never lower), because they change no
 # result up to the point where the run stopped: the pair-list capacity (a run
 # stopped by ContactOverflowError resumes with --set numerics.max_neighbours=N)
-# and the energy guard's threshold (a run stopped by a slow drift of the
-# balance error resumes with --set numerics.energy_tolerance=0.1).
-GROWABLE = {("numerics", "max_neighbours"), ("numerics", "energy_tolerance")}
+# the energy guard's threshold (a run stopped by a slow drift of the
+# balance error resumes with --set numerics.energy_tolerance=0.1) and the
+# length of Phase 2 (a jam still creeping when it would end).
+GROWABLE = {("numerics", "max_neighbours"), ("numerics", "energy_tolerance"), ("run", "phase2_max")}
 
 
 def _grown(saved: dict, now: dict) -> dict:

@@ -237,6 +237,8 @@ class FlumeRun:
         arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json)
         self.sim.restore(arrays, host["engine"])
         self.st, self.waiting = host["run"], host["waiting"]
+        if self.st.phase1_end is not None:       # run.phase2_max may have been raised (checkpoint.GROWABLE)
+            self.st.t_max = self.st.phase1_end + self.case.run.phase2_max
         self.rng.bit_generator.state = host["rng"]
         try:
             self.writer = RunWriter.reopen(self.out / "run.h5", host["writer_rows"], host["writer_snaps"])
@@ -436,7 +438,7 @@ class FlumeRun:
                 return "boom failed"
             if rested and t - st.phase1_end >= c.run.average:
                 return "at rest"
-            if t >= st.t_max - 1e-9:
+            if t >= st.phase1_end + c.run.phase2_max - 1e-9:     # the scene's value: a resume may raise it
                 return "phase2_max reached (not at rest)"
         return ""
 
