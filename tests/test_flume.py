@@ -388,10 +388,11 @@ def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
     _fake_run(tmp_path / "same", text, dataclasses.replace(
         case, seed=2, numerics=dataclasses.replace(case.numerics, max_neighbours=64)))
     assert physics_changes(tmp_path / "same") == ""
+    other_rule = "both" if case.friction.edge_rule == "either" else "either"
     _fake_run(tmp_path / "heavy", text, dataclasses.replace(
         case, boom=dataclasses.replace(case.boom, density=900.0),
-        friction=dataclasses.replace(case.friction, edge_rule="either")))
-    assert physics_changes(tmp_path / "heavy") == "friction.edge_rule=either boom.density=900"
+        friction=dataclasses.replace(case.friction, edge_rule=other_rule)))
+    assert physics_changes(tmp_path / "heavy") == f"friction.edge_rule={other_rule} boom.density=900"
 
 
 def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_path, capsys):
@@ -403,7 +404,7 @@ def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_pa
     from ticeboom.jamtheory import table5_main
     text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
     case = case_from_dict(tomllib.loads(text))
-    for root, rho in (("a", 550.0), ("b", 900.0)):
+    for root, rho in (("a", case.boom.density), ("b", 900.0)):         # the scene file's density, then another
         d = tmp_path / root / "crrel_smooth_q053" / "seed2"
         _fake_run(d, text, dataclasses.replace(case, boom=dataclasses.replace(case.boom, density=rho)))
         (d / "summary.json").write_text(json.dumps({"boom_held": False, "stop_reason": "boom failed", "seed": 2}))
