@@ -393,6 +393,14 @@ def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
         case, boom=dataclasses.replace(case.boom, density=900.0),
         friction=dataclasses.replace(case.friction, edge_rule=other_rule)))
     assert physics_changes(tmp_path / "heavy") == f"friction.edge_rule={other_rule} boom.density=900"
+    # a table made after the scene file changed labels the run by what it
+    # differs in from the file as it is now
+    now = tmp_path / "crrel_smooth_q053.toml"
+    now.write_text(text.replace("density = 800.0", "density = 900.0"))
+    assert "density = 800.0" in text
+    assert physics_changes(tmp_path / "heavy", now) == f"friction.edge_rule={other_rule}"
+    assert physics_changes(tmp_path / "same", now) == "boom.density=800"
+    assert physics_changes(tmp_path / "same", tmp_path / "missing.toml") == ""
 
 
 def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_path, capsys):

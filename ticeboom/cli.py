@@ -155,6 +155,9 @@ def main(argv=None) -> int:
     t5.add_argument("--runs", nargs="+", default=["runs/table4"],
                     help="folders of RUN/<case>/seed<k> runs (several: e.g. a set run with changed physics)")
     t5.add_argument("--out", default="docs/results")
+    t5.add_argument("--scenes", default="scenes",
+                    help="scene files the 'changed' column compares each run with (default scenes/; a case "
+                         "without a file there is compared with the scene text the run stored)")
     t5.set_defaults(func=_table5)
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")
     rd.add_argument("run", help="run folder (or its run.h5)")

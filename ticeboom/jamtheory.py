@@ -227,6 +227,7 @@ def table5_main(args) -> int:
     from .paper_data import TABLE5
     from .table4 import physics_changes
     roots = [Path(r) for r in (args.runs if isinstance(args.runs, (list, tuple)) else [args.runs])]
+    scenes = Path(getattr(args, "scenes", None) or "scenes")       # labels: what a run differs in from these files
     rows = [dict(r, source="paper", seed="", changed="") for r in TABLE5]
     failed = []                                  # finished runs whose boom failed: no equilibrium
     for d in [d for root in roots for d in sorted(root.glob("crrel_*/seed*"))]:
@@ -235,13 +236,14 @@ def table5_main(args) -> int:
         summ = json.loads((d / "summary.json").read_text())
         if not summ.get("boom_held"):
             if summ.get("stop_reason") == "boom failed":
-                ch = physics_changes(d)
+                ch = physics_changes(d, scenes / f"{d.parent.name}.toml")
                 failed.append(f"{d.parent.name} seed {summ['seed']}" + (f" ({ch})" if ch else ""))
             continue
         j = analyze_run(d)
         q = int(d.parent.name.rsplit("_q", 1)[1]) / 1000
         rows.append(dict(discharge=q, walls=summ["walls"], source="ticeboom", seed=summ["seed"], K1=j.K1, mu=j.mu,
-                         mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star, changed=physics_changes(d)))
+                         mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star,
+                         changed=physics_changes(d, scenes / f"{d.parent.name}.toml")))
     rows.sort(key=lambda r: (r["walls"], r["discharge"], r["source"] != "paper", str(r["seed"])))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -32,17 +32,23 @@ UNITS = dict(discharge="m^3/s", Vw1="m/s", Vw2="m/s", F_boom="N", F_wall="N", H1
 PHYSICS_TABLES = ("channel", "water", "ice", "friction", "boom")
 
 
-def physics_changes(run_dir: Path) -> str:
-    """The physical parameters a run changed from its own scene file (with
-    --set), e.g. "boom.density=900"; "" when none. Seeds, numerics, the feed
-    start and outputs are not physics and are not listed."""
+def physics_changes(run_dir: Path, scene: Path | None = None) -> str:
+    """The physical parameters in which a run differs from a scene file, e.g.
+    "boom.density=900"; "" when none. The scene file is `scene` where it is
+    given and exists (the case's file as it is now: a table made after the
+    scene files changed labels old runs by what differs from the current
+    files), else the text the run stored when it started (what it set with
+    --set). Seeds, numerics, the feed start and outputs are not physics and
+    are not listed."""
     import tomllib
-
 
     from .scenefile import case_from_dict, case_to_dict
     with open_run(Path(run_dir) / "run.h5") as f:
         case = json.loads(f.attrs["case_json"])
-        base = case_to_dict(case_from_dict(tomllib.loads(f.attrs["scene_toml"])))
+        text = f.attrs["scene_toml"]
+    if scene is not None and Path(scene).is_file():
+        text = Path(scene).read_text()
+    base = case_to_dict(case_from_dict(tomllib.loads(text)))
     out = []
     for t in PHYSICS_TABLES:
         for k, v in case.get(t, {}).items():
@@ -88,7 +94,8 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
             if summ:
                 row = our_row(case, summ)
                 row["start"] = _start_of(root / name, case.feed.start)
-                row["changed"] = " ".join(sorted({physics_changes(root / name / f"seed{seed}") for seed in seeds
+                row["changed"] = " ".join(sorted({physics_changes(root / name / f"seed{seed}",
+                                                                  scenes / f"{name}.toml") for seed in seeds
                                                   if (root / name / f"seed{seed}" / "run.h5").is_file()} - {""}))
                 rows.append(row)
                 found = True
