@@ -208,12 +208,43 @@ def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_p
         assert len(set(n.values())) == 1
         t = f["series"]["time"][()]
         assert np.all(np.diff(t) > 0) and np.all(np.isfinite(t))
-        assert f.attrs["complete"] == 0
+        # marked incomplete, unless the kill came in the last milliseconds,
+        # after run.h5 was closed as complete and before summary.json was
+        # written (seen once on a fast, idle machine): then the file holds the
+        # whole run, and the resume below must still give the same outputs
+        if f.attrs["complete"] != 0:
+            with h5py.File(ref / "run.h5", "r") as g:
+                assert np.array_equal(t, g["series"]["time"][()]), f"delay {delay:.2f} s"
         for k in f["snapshots"]:
             assert f["snapshots"][k]["x"].shape[1] == 3
     assert not (out / "summary.json").exists()                # nothing half-written looks complete
     done = run_scene_file(p, out, progress=False, render_final=False, resume=True)
     assert done["complete"], f"delay {delay:.2f} s"
+    assert_same_run(ref, out)
+
+
+@pytest.mark.xdist_group("tiny_reference")
+def test_a_kill_between_the_closed_file_and_the_summary_resumes_to_the_same_run(reference, tmp_path, monkeypatch):
+    """The last window of a run: run.h5 is closed as complete, summary.json
+    not yet written, the checkpoint still there. A resume then gives the
+    uninterrupted run's outputs."""
+    p, ref, _ = reference
+    out = tmp_path / "late"
+    real = os.replace
+
+    def killed(a, b):
+        if Path(b).name == "summary.json":
+            raise SystemExit("killed")
+        return real(a, b)
+    monkeypatch.setattr("ticeboom.run.os.replace", killed)
+    with pytest.raises(SystemExit):
+        run_scene_file(p, out, progress=False, render_final=False)
+    monkeypatch.undo()
+    with h5py.File(out / "run.h5", "r") as f:
+        assert f.attrs["complete"] == 1
+    assert (out / "checkpoint.h5").is_file() and not (out / "summary.json").exists()
+    done = run_scene_file(p, out, progress=False, render_final=False, resume=True)
+    assert done["complete"]
     assert_same_run(ref, out)
 
 
