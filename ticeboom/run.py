@@ -86,7 +86,6 @@ class RunState:
     cover1: CoverExtent | None = None      # the cover at the end of Phase 1
     rows: list = field(default_factory=list)
     current_on: bool = False               # the current has started (after run.settle)
-    t_max: float = float("inf")            # the run stops here [s]
     next_snapshot: float = 0.0
     next_checkpoint: float = 0.0
     last_feed: float = -1e9
@@ -205,9 +204,7 @@ class FlumeRun:
                 raise
             return
         self.writer = self._new_writer(scene_text)
-        c = case
-        self.st.t_max = c.run.settle + c.run.phase1_max + c.run.phase2_max
-        self.st.next_checkpoint = c.output.checkpoint_interval
+        self.st.next_checkpoint = case.output.checkpoint_interval
 
     def _new_writer(self, scene_text: str) -> RunWriter:
         case, lay, sc = self.case, self.layout, self.sim.scene
@@ -237,8 +234,6 @@ class FlumeRun:
         arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json)
         self.sim.restore(arrays, host["engine"])
         self.st, self.waiting = host["run"], host["waiting"]
-        if self.st.phase1_end is not None:       # run.phase2_max may have been raised (checkpoint.GROWABLE)
-            self.st.t_max = self.st.phase1_end + self.case.run.phase2_max
         self.rng.bit_generator.state = host["rng"]
         try:
             self.writer = RunWriter.reopen(self.out / "run.h5", host["writer_rows"], host["writer_snaps"])
@@ -387,7 +382,7 @@ class FlumeRun:
         if t >= st.next_snapshot - 1e-9:
             self.writer.add_snapshot(t, st.phase, "periodic", s)
             st.next_snapshot += c.output.snapshot_interval
-        self._progress(t, st.t_max, int(act.sum()))
+        self._progress(t, self.t_end(), int(act.sum()))
         return self.decide(t, x, act, ext, speed, s)
 
     def count_crossings(self, x, act):
@@ -432,15 +427,22 @@ class FlumeRun:
         if st.phase == 1 and ((st.current_on and not st.feeding and rested)
                               or t >= c.run.settle + c.run.phase1_max - 1e-9):
             self._end_phase1(t, s, ext)
-            st.t_max = t + c.run.phase2_max
         elif st.phase == 2:
             if st.passed >= c.run.fail_fraction * st.fed:
                 return "boom failed"
             if rested and t - st.phase1_end >= c.run.average:
                 return "at rest"
-            if t >= st.phase1_end + c.run.phase2_max - 1e-9:     # the scene's value: a resume may raise it
+            if t >= self.t_end() - 1e-9:
                 return "phase2_max reached (not at rest)"
         return ""
+
+    def t_end(self) -> float:
+        """Latest end of the run [s]: Phase 2 ends run.phase2_max after Phase 1
+        (the scene's value: a resume may raise it, checkpoint.GROWABLE)."""
+        r = self.case.run
+        if self.st.phase1_end is None:
+            return r.settle + r.phase1_max + r.phase2_max
+        return self.st.phase1_end + r.phase2_max
 
     def energy_guard(self, e, s: dict):
         """Stop a run that creates energy (the kernel already stops NaN,
