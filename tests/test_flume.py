@@ -214,13 +214,16 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
         assert 0.01 < s["H2_m"] < 0.06 and s["length_m"] > 1.0
         # a boom that holds floats at its rest height: ice riding under it would lift it
         assert abs(s["boom_heave_m"]) < 0.003 and s["boom_heave_max_m"] < 0.01, s
-        assert s["floes_passed_under"] == s["floes_passed_over"] == 0, s       # nothing crossed the boom line
-    share = lambda s: s["wall_force_N"] / (s["wall_force_N"] + s["boom_force_N"])  # noqa: E731
-    # rough walls take a much larger share of the load than smooth ones, and
+        # nothing rode over the boom, and few of the ~120 floes went under: how
+        # many is chaotic (smooth walls, water speeds x (1 + 1e-9, 2e-9, 3e-9):
+        # 1, 0, 4 under, F_boom 1.57, 1.77, 1.54 N; session 11)
+        assert s["floes_passed_over"] == 0 and s["floes_passed_under"] <= 8, s
     # with smooth walls the boom carries more than the walls (as in Table 4).
-    # In this short, single-layer cover the rough walls still take less than
-    # half (README "Flume results": the full-length partition is not reproduced).
-    assert share(rough) > 2 * share(smooth)
+    # How one run of this short, single-layer cover splits the load between
+    # boom and walls is chaotic: water speeds x (1 + 1e-9 ... 3e-9) gave wall
+    # shares of 0.03-0.44 (rough) and 0.02-0.25 (smooth) in session 11, so a
+    # single run cannot rank rough against smooth walls (the full cases do:
+    # README "Flume results"); the total load is steady (the balance above).
     assert smooth["boom_force_N"] > smooth["wall_force_N"]
     need = {"boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
             "energy_balance_error", "sim_time_s", "wall_time_s", "steps", "dt_s"}

@@ -188,18 +188,32 @@ def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_p
     checkpoint; the file opens and is consistent; --resume (one thread, here)
     completes it with the uninterrupted run's results."""
     p, ref, _ = reference
-    out = tmp_path / "killed"
     rng = np.random.default_rng()
-    delay = float(rng.uniform(0.0, 1.5))
-    proc = subprocess.Popen([sys.executable, "-m", "ticeboom.cli", "run", str(p), "--out", str(out), "--quiet",
-                             "--no-render"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    t0 = time.time()
-    while not (out / "checkpoint.h5").exists() and proc.poll() is None and time.time() - t0 < 120:
-        time.sleep(0.02)
-    time.sleep(delay)
-    assert proc.poll() is None, f"the run ended before the kill (delay {delay:.2f} s)"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    hi = 1.0                 # the tiny run lasts about 1.8 s after its first checkpoint (session 11)
+    for attempt in range(4):
+        out = tmp_path / f"killed{attempt}"
+        delay = float(rng.uniform(0.0, hi))
+        proc = subprocess.Popen([sys.executable, "-m", "ticeboom.cli", "run", str(p), "--out", str(out),
+                                 "--quiet", "--no-render"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        t0 = time.time()
+        while not (out / "checkpoint.h5").exists() and proc.poll() is None and time.time() - t0 < 120:
+            time.sleep(0.02)
+        time.sleep(delay)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        else:                                            # it finished before the kill: cleanly
+            assert proc.returncode == 0, proc.stderr.read().decode()[-2000:]
+        proc.wait()
+        if not (out / "summary.json").exists():
+            break
+        # the run had finished before the kill (or while the process exited):
+        # its outputs are whole; try again, sooner
+        with h5py.File(out / "run.h5", "r") as f, h5py.File(ref / "run.h5", "r") as g:
+            assert f.attrs["complete"] == 1
+            assert np.array_equal(f["series"]["time"][()], g["series"]["time"][()])
+        hi *= 0.5
+    else:
+        pytest.fail("every kill came after the run had finished")
     with h5py.File(out / "run.h5", "r") as f:                 # readable, consistent, marked incomplete
         n = {k: f["series"][k].shape[0] for k in f["series"]}
         # equal lengths; once (of many suite runs, on a loaded machine) a kill left

@@ -23,10 +23,9 @@ def carry_history(ft_old, n):
     """Bring the stored tangential force into the current tangent plane,
     keeping its magnitude (SPEC "Contact force")."""
     ft = ft_old - ft_old.dot(n) * n
-    m_old = ft_old.norm()
-    m_new = ft.norm()
-    if m_new > 0.0:
-        ft = ft * (m_old / m_new)
+    m_new2 = ft.norm_sqr()
+    if m_new2 > 0.0:
+        ft = ft * ti.sqrt(ft_old.norm_sqr() / m_new2)     # one square root, not two
     return ft
 
 

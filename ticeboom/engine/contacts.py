@@ -25,12 +25,9 @@ LOAD_SCALE = 2.0 ** 40   # fixed point for static loads: 1 unit = 2^-40 N (or N 
 
 @ti.func
 def predicted_motion(s: ti.template(), i):
-    """Velocity and world angular velocity at the force time n, predicted
-    from the half-step values and last step's accelerations."""
-    dt = s.dt[None]
-    v = s.body_v[i] + 0.5 * dt * s.body_a[i]
-    w = quat.rotate(s.body_q[i], s.body_w[i] + 0.5 * dt * s.body_alpha[i])
-    return v, w
+    """Velocity and world angular velocity of body i at the force time n
+    (motion.predict, stored by the previous step's stage 2)."""
+    return s.body_vp[i], s.body_wp[i]
 
 
 @ti.func
@@ -65,12 +62,14 @@ def face_blend(gap, pa, face, pc, sn, gap_c, tau):
 @ti.func
 def contact_frame(pa, pb, ra2, rb2, fallback, face, pc, sn, gap_c, tau):
     """Normal (from b to a), overlap and contact point (middle of the
-    overlap) from the closest core points and the dilation radii."""
+    overlap) from the closest core points and the dilation radii. Where the
+    core points coincide, the normal is along `fallback` (normalised here,
+    only then)."""
     d = pa - pb
     dist = d.norm()
-    n = fallback
-    if dist > 1e-12 * (ra2 + rb2):
-        n = d / dist
+    n = d / dist
+    if not dist > 1e-12 * (ra2 + rb2):
+        n = fallback.normalized()
     gap, base = face_blend(dist, pa, face, pc, sn, gap_c, tau)
     delta = ra2 + rb2 - gap
     cp = base - (ra2 - 0.5 * delta) * n
@@ -152,7 +151,9 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
     fresh = 1
     rel = xj - xi
     qr = ti.math.vec4(1.0, 0.0, 0.0, 0.0)
-    if ti.static(s.contact_cache):
+    if ti.static(s.spheres_only):
+        fresh = 1      # two spheres: the centres are the closest points (disk_disk with R1 = 0)
+    elif ti.static(s.contact_cache):
         rel, qr = relative_pose(s, i, j, xi, xj)
         if (s.pair_epa[i, k] == s.body_epoch[i] and s.pair_epb[i, k] == s.body_epoch[j]
                 and pose_drift(rel, qr, s.pair_rel[i, k], s.pair_qr[i, k], R1j) <= s.reuse[None]):
@@ -163,18 +164,19 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
                 fresh = 0
                 ea = geo.on_rim(pa, xi, R1i)
                 eb = geo.on_rim(pb, xj, R1j)
-    if fresh == 1:
-        pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
-            ki, xi, ni, R1i, kj, xj, nj, R1j, tol, s.has_segment_bodies)
-        if ti.static(s.contact_cache):
-            s.pair_epa[i, k] = -1
-            if face == 0 and ki == BodyKind.DISK and kj == BodyKind.DISK:
-                s.pair_pa[i, k] = quat.rotate_inv(s.body_q[i], pa - xi)
-                s.pair_pb[i, k] = quat.rotate_inv(s.body_q[j], pb - xj)
-                s.pair_rel[i, k] = rel
-                s.pair_qr[i, k] = qr
-                s.pair_epa[i, k] = s.body_epoch[i]
-                s.pair_epb[i, k] = s.body_epoch[j]
+    if ti.static(not s.spheres_only):
+        if fresh == 1:
+            pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
+                ki, xi, ni, R1i, kj, xj, nj, R1j, tol, s.has_segment_bodies)
+            if ti.static(s.contact_cache):
+                s.pair_epa[i, k] = -1
+                if face == 0 and ki == BodyKind.DISK and kj == BodyKind.DISK:
+                    s.pair_pa[i, k] = quat.rotate_inv(s.body_q[i], pa - xi)
+                    s.pair_pb[i, k] = quat.rotate_inv(s.body_q[j], pb - xj)
+                    s.pair_rel[i, k] = rel
+                    s.pair_qr[i, k] = qr
+                    s.pair_epa[i, k] = s.body_epoch[i]
+                    s.pair_epb[i, k] = s.body_epoch[j]
     return pa, pb, ea, eb, face, pc, sn, gap_c, fresh
 
 
@@ -184,6 +186,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
     then water."""
     dt = s.dt[None]
     kt = s.kt[None]
+    half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
     tol = s.par_tol[None]
     tau = s.face_angle[None]
     xi = s.body_x[i]
@@ -206,7 +209,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
         cp = xi
         delta = 0.0
         p_damp = 0.0
-        slip = ft_old.norm_sqr() / (2.0 * kt)        # released if the pair is apart
+        slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
         if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
             nj = s.body_n[j]
             vj, wj = predicted_motion(s, j)
@@ -214,7 +217,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
             pa, pb, ea, eb, face, pc, sn, gap_c, fresh = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
             n_fresh += fresh
             n_reused += 1 - fresh
-            n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], (xi - xj).normalized(),
+            n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], xi - xj,
                                          face, pc, sn, gap_c, tau)
             guard_overlap(s, i, delta, R2i + s.body_R2[j])
             touching, f, delta, ft, p_damp, slip2 = resolve(
@@ -254,7 +257,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 s, n, delta, cp, xi, vi, wi, pb, zero, zero,
                 ft_old, s.mu_flat[mi, ms], s.mu_edge[mi, ms], ea, 1)
             if touching == 0:
-                slip = ft_old.norm_sqr() / (2.0 * kt)
+                slip = ft_old.norm_sqr() * half_inv_kt
             s.spair_ft[i, k] = ft
             s.spair_delta[i, k] = delta
             s.spair_force[i, k] = f
@@ -282,16 +285,19 @@ def body_contacts(s: ti.template(), i, rec, parity):
             if s.plane_active[p] == 1 and sc - R1i < R2i and sc + R1i > -s.plane_depth[p]:
                 near = 1
             if near == 1:
-                pa, pb, face, pc, sn, gap_c = geo.body_plane(ki, xi, ni, R1i, p0, m, tol)
                 # signed distance along the plane normal: a core that crossed
                 # the plane still gets pushed back out
-                gap, base = face_blend((pa - p0).dot(m), pa, face, pc, sn, gap_c, tau)
-                if gap < R2i and gap > -s.plane_depth[p]:
-                    ea = 1
+                gap = sc                       # a sphere: the centre is the closest point
+                base = xi
+                ea = 1
+                if ti.static(not s.spheres_only):
+                    pa, pb, face, pc, sn, gap_c = geo.body_plane(ki, xi, ni, R1i, p0, m, tol)
+                    gap, base = face_blend((pa - p0).dot(m), pa, face, pc, sn, gap_c, tau)
                     if face == 1:
                         ea = 0
                     elif ki == 0:
                         ea = geo.on_rim(pa, xi, R1i)
+                if gap < R2i and gap > -s.plane_depth[p]:
                     mp = s.plane_material[p]
                     delta = R2i - gap
                     guard_overlap(s, i, delta, 2.0 * R2i)      # signed distance: the core may cross by R2
@@ -300,7 +306,7 @@ def body_contacts(s: ti.template(), i, rec, parity):
                         s, m, delta, cp, xi, vi, wi, cp, zero, zero,
                         ft_old, s.mu_flat[mi, mp], s.mu_edge[mi, mp], ea, 0)
             if touching == 0:
-                slip = ft_old.norm_sqr() / (2.0 * kt)
+                slip = ft_old.norm_sqr() * half_inv_kt
             else:
                 fs += f
                 ts += (cp - xi).cross(f)

@@ -78,7 +78,8 @@ def point_disk(p, c, n, R):
 @ti.func
 def on_rim(p, c, R) -> ti.i32:
     edge = 0
-    if (p - c).norm() >= R * EDGE_FRAC:
+    r = R * EDGE_FRAC
+    if (p - c).norm_sqr() >= r * r:        # |p - c| >= R EDGE_FRAC, without the square root
         edge = 1
     return edge
 
@@ -409,12 +410,15 @@ def is_fixed_point(p, q, c, n, R) -> ti.i32:
 @ti.func
 def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
     """Face flag, lens centre pc on A's plane, sine of the angle between the
-    faces and the gap at pc (see disk_disk)."""
+    faces (computed only where they are parallel within par_tol, the only
+    case that reads it; 0 otherwise) and the gap at pc (see disk_disk)."""
     face = 0
     pc = pa
-    sn = na.cross(nb).norm()
+    sn2 = na.cross(nb).norm_sqr()
+    sn = 0.0
     gap_c = 0.0
-    if sn < par_tol:
+    if sn2 < par_tol * par_tol:            # the sine is needed only for a face contact
+        sn = ti.sqrt(sn2)
         off = cb - ca
         proj = off - off.dot(na) * na
         D = proj.norm()
@@ -652,7 +656,7 @@ def disk_plane(c, n, R, p0, m, par_tol):
     if tl > 0.0:
         p = c - R * (t / tl)
     face = 0
-    if tl < par_tol:
+    if tl < par_tol and R > 0.0:          # a sphere (R = 0) has no face: it touches as a rim does
         face = 1
     return p, p - (p - p0).dot(m) * m, face, c, tl, (c - p0).dot(m)
 

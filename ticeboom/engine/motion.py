@@ -18,19 +18,25 @@ from . import quaternion as quat
 
 
 @ti.func
-def euler_rhs(w, T, I):
-    """dw/dt in the body frame for principal inertia I (vector of the three)."""
-    return (T - w.cross(I * w)) / I
+def euler_rhs(w, T, I, inv_I):
+    """dw/dt in the body frame for principal inertia I (vector of the three;
+    inv_I its reciprocals)."""
+    return (T - w.cross(I * w)) * inv_I
 
 
 @ti.func
-def walton_braun(w_half, T_body, I, dt, kick):
+def walton_braun(w_half, T_body, I, dt, kick, isotropic: ti.template()):
     """Advance the body-frame angular velocity from n-1/2 to n+1/2.
-    kick = 1 (0.5 on the first step). Returns (w^{n+1/2}, dw/dt at n)."""
-    w_n = w_half + (kick - 0.5) * dt * euler_rhs(w_half, T_body, I)     # predictor
-    w_new = w_half + kick * dt * euler_rhs(w_n, T_body, I)
-    w_n = w_half + ((kick - 0.5) / kick) * (w_new - w_half)              # corrector
-    al = euler_rhs(w_n, T_body, I)
+    kick = 1 (0.5 on the first step). Returns (w^{n+1/2}, dw/dt at n).
+    For isotropic inertia (a scene of spheres) w x (I w) = 0, so dw/dt =
+    T / I and the predictor-corrector reduces to that one kick."""
+    inv_I = 1.0 / I
+    al = T_body * inv_I
+    if ti.static(not isotropic):
+        w_n = w_half + (kick - 0.5) * dt * euler_rhs(w_half, T_body, I, inv_I)     # predictor
+        w_new = w_half + kick * dt * euler_rhs(w_n, T_body, I, inv_I)
+        w_n = w_half + ((kick - 0.5) / kick) * (w_new - w_half)                    # corrector
+        al = euler_rhs(w_n, T_body, I, inv_I)
     return w_half + kick * dt * al, al
 
 
@@ -66,6 +72,17 @@ def gather_forces(s: ti.template(), i):
 
 
 @ti.func
+def predict(s: ti.template(), i):
+    """Velocity and world angular velocity at the next force time, predicted
+    from the half-step values and this step's accelerations:
+    v^{n+1/2} + dt a^n / 2 and R(q^{n+1}) (w^{n+1/2} + dt alpha^n / 2)."""
+    dt = s.dt[None]
+    v = s.body_v[i] + 0.5 * dt * s.body_a[i]
+    w = quat.rotate(s.body_q[i], s.body_w[i] + 0.5 * dt * s.body_alpha[i])
+    return v, w
+
+
+@ti.func
 def rim_chord(s: ti.template(), i, q0):
     """Largest displacement of a core point of body i by its rotation since
     orientation q0: the chord 2 R1 sin(theta/2) [m]."""
@@ -86,7 +103,7 @@ def move_body(s: ti.template(), i):
     s.body_x[i] += dt * v
     if ti.static(s.rotation):
         q = s.body_q[i]
-        w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick)
+        w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick, s.isotropic)
         if s.body_roll_lock[i] == 1:        # held by its connections: no spin about its own axis
             w[2] = 0.0
             al[2] = 0.0
@@ -95,6 +112,7 @@ def move_body(s: ti.template(), i):
         q_new = advance_quaternion(q, w, dt, s.exponential)
         s.body_q[i] = q_new
         s.body_n[i] = quat.rotate(q_new, ti.math.vec3(0.0, 0.0, 1.0))
+    s.body_vp[i], s.body_wp[i] = predict(s, i)
     # lists stay valid while no core point has moved by more than the skin
     # relative to any other body's: each body's translation from a common
     # drift c (any c will do; the lists' velocity midrange since the build,
@@ -102,13 +120,15 @@ def move_body(s: ti.template(), i):
     # its rotation within half the skin. A static segment does not drift:
     # there each body's own displacement must stay within the skin.
     d = s.body_x[i] - s.body_x_ref[i]
-    chord = rim_chord(s, i, s.body_q_ref[i])
+    chord = 0.0                          # a sphere's rotation moves no core point
+    if ti.static(not s.spheres_only):
+        chord = rim_chord(s, i, s.body_q_ref[i])
     c = s.drift_v[None] * (dt * (s.since_build[None] + 1))
     if not ((d - c).norm() + chord <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)
     if ti.static(s.n_segs > 0):
         if not (d.norm() + chord <= s.skin[None]):
             ti.atomic_or(s.status[None], 1)
-    if not (v.norm() <= s.max_speed[None]):
+    if not (v.norm_sqr() <= s.max_speed[None] ** 2):      # also true for NaN
         ti.atomic_or(s.status[None], 2)
         ti.atomic_max(s.bad_body[None], i)

@@ -79,7 +79,8 @@ def save_old_lists(s: ti.template(), i):
 @ti.func
 def within_reach(s: ti.template(), i, j, d, skin) -> ti.i32:
     """Bounding spheres of i and j (centre offset d = xj - xi) within skin."""
-    return d.norm() < s.body_rho[i] + s.body_rho[j] + skin
+    r = s.body_rho[i] + s.body_rho[j] + skin
+    return d.norm_sqr() < r * r
 
 
 @ti.func
@@ -98,8 +99,9 @@ def may_touch(s: ti.template(), i, j, skin) -> ti.i32:
     then for two disks the slab test."""
     d = s.body_x[j] - s.body_x[i]
     ok = within_reach(s, i, j, d, skin)
-    if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
-        ok = slabs_overlap(s, i, j, d, skin)
+    if ti.static(not s.spheres_only):
+        if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
+            ok = slabs_overlap(s, i, j, d, skin)
     return ok
 
 

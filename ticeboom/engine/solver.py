@@ -145,6 +145,11 @@ class Simulation:
         self.max_pairs = int(num.max_neighbours)
         self.max_spairs = int(num.max_static_neighbours)
         self.has_segment_bodies = bool(np.any(scene.kind == 1))
+        # every body a sphere (R1 = 0): the centres are the closest points, no narrow phase
+        self.spheres_only = bool(np.all(scene.kind == 0) and np.all(scene.R1 == 0.0))
+        # every body's inertia the same about all axes: Euler's equations lose w x (I w)
+        I = np.asarray(scene.inertia, float).reshape(self.n, 3)
+        self.isotropic = bool(np.all(I[:, 0] == I[:, 1]) and np.all(I[:, 1] == I[:, 2]))
         self.rotation = True
         self.exponential = num.rotation == RotationScheme.EXPONENTIAL
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
@@ -251,6 +256,9 @@ class Simulation:
         self.body_w, self.body_alpha = V3(n), V3(n)
         self.body_q = ti.Vector.field(4, f64, shape=n)
         self.body_n = V3(n)              # world image of body +z, rotate(body_q, z): kept with body_q
+        # velocity and world angular velocity predicted at the next force time
+        # (motion.predict), kept with the state by stage 2: read once per pair
+        self.body_vp, self.body_wp = V3(n), V3(n)
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
@@ -415,8 +423,8 @@ class Simulation:
         self.body_x.from_numpy(sc.x)
         self.body_v.from_numpy(sc.v)
         self.body_q.from_numpy(sc.q)
-        self._update_normals()
         self.body_w.from_numpy(sc.w)
+        self._update_derived()
         self.reuse[None] = num.reuse_distance
         self._reset_reuse()
 
@@ -426,7 +434,7 @@ class Simulation:
     # body_n: recomputed on restore; an older checkpoint without the drift
     # fields keeps this simulation's until the next rebuild (the validity
     # test holds for any common drift, motion.move_body)
-    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "drift_v", "v_lo", "v_hi", "since_build")
+    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -486,7 +494,7 @@ class Simulation:
         return self.fused_out[None]
 
     @ti.kernel
-    def _rebuild_kernel(self):
+    def _rebuild_kernel(self) -> ti.i32:
         skin = self.skin[None]
         for k in range(3):
             self.overflow[k] = 0
@@ -529,12 +537,20 @@ class Simulation:
         if self.v_lo[None][0] <= self.v_hi[None][0]:
             self.drift_v[None] = 0.5 * (self.v_lo[None] + self.v_hi[None])
         self.since_build[None] = 0
+        over = 0                          # 1 if a list was cut short (the host then reads `overflow`)
+        if self.overflow[0] > self.max_pairs or self.overflow[1] > self.max_pairs or \
+                self.overflow[2] > self.max_spairs:
+            over = 1
+        return over
 
     @ti.kernel
-    def _update_normals(self):
-        """body_n from body_q (after the host has written orientations)."""
+    def _update_derived(self):
+        """What stage 2 keeps with each body's state, recomputed after the
+        host has written it (or dt): body_n from body_q, and the predicted
+        motion at the next force time (motion.predict)."""
         for i in range(self.n):
             self.body_n[i] = quat.rotate(self.body_q[i], ti.math.vec3(0.0, 0.0, 1.0))
+            self.body_vp[i], self.body_wp[i] = motion.predict(self, i)
 
     @ti.kernel
     def _clear_loads(self, rows: ti.i32):
@@ -543,8 +559,10 @@ class Simulation:
 
     # ---------------------------------------------------------------- stepping
     def _rebuild(self):
-        self._rebuild_kernel()
+        over = self._rebuild_kernel()
         self.rebuild_count += 1
+        if not over:
+            return
         ov = self.overflow.to_numpy()
         if ov[0] > self.max_pairs or ov[1] > self.max_pairs:
             raise ContactOverflowError(
@@ -650,7 +668,7 @@ class Simulation:
             a = f.to_numpy()
             a[idx] = val
             f.from_numpy(a)
-        self._update_normals()
+        self._update_derived()
         act[idx] = 1
         self.body_active.from_numpy(act)
         if self.contact_cache:
@@ -735,6 +753,7 @@ class Simulation:
         if not dt > 0:
             raise SceneError("dt", dt, "> 0 s")
         self.dt[None] = dt
+        self._update_derived()            # the predicted motion depends on dt
 
     # ---------------------------------------------------------------- restart
     _HOST = ("step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count")
@@ -782,7 +801,7 @@ class Simulation:
                                  f"shape {shape}: a simulation built from the same scene")
         for k, f in fields.items():
             f.from_numpy(arrays[k])
-        self._update_normals()
+        self._update_derived()
         for k in self._HOST:
             setattr(self, k, host[k])
         if missing_reuse:
