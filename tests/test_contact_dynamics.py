@@ -150,3 +150,26 @@ def test_edge_rule_rim_on_face(rule, mu):
     assert r.max() <= mu * (1 + 1e-6)
     assert np.median(r) == pytest.approx(mu, rel=2e-3)
 
+
+
+def test_sphere_only_scene_matches_the_general_path():
+    # A scene of spheres compiles no narrow phase and the one-kick Euler step
+    # (Simulation.spheres_only, .isotropic); one waiting disk in the same pack
+    # makes the general path run. Both give the same motion to rounding.
+    from ticeboom.packs import dense_pack
+    runs = []
+    for with_disk in (False, True):
+        sb = dense_pack(64, sphere=True, dt=5e-4)
+        if with_disk:
+            sb.add_floes([[0.3, 0.3, 0.6]], R1, R2, active=False)
+        sim = sb.build()
+        assert sim.spheres_only == sim.isotropic == (not with_disk)
+        sim.advance(600, loads=False)
+        st = sim.state()
+        runs.append((st["x"][:64], st["v"][:64], st["w"][:64], sim.contact_count()))
+        sim.release()
+    (x0, v0, w0, c0), (x1, v1, w1, c1) = runs
+    assert c0 == c1 > 64                                     # a settling pack in contact
+    assert np.abs(x0 - x1).max() < 1e-13                    # measured: 1e-16 m, 4e-15 m/s, 7e-14 rad/s
+    assert np.abs(v0 - v1).max() < 1e-11 and np.abs(v0).max() > 0.1
+    assert np.abs(w0 - w1).max() < 1e-11 * np.abs(w0).max() and np.abs(w0).max() > 1.0
