@@ -1133,3 +1133,63 @@ def test_fixed_point_skips_the_second_rim(probe):
     rimrim = scanned & (fam == 0)
     assert np.mean(fixed[rimrim]) > 0.8, np.mean(fixed[rimrim])
     assert np.any(~fixed & scanned)              # and it is not a blanket yes
+
+
+@pytest.mark.parametrize("start", ["own", "near", "random"])
+def test_warm_started_disk_disk_matches_reference(probe, start):
+    # disk_disk_warm from a warm start (the reference's own rim angle of A's
+    # closest point, that angle +-0.1 rad, or a random angle) finds the
+    # reference's minimum like disk_disk: the warm result is kept only where
+    # the fixed-point certificate proves it the closest pair. And the warm
+    # start it hands on is the angle of A's closest point on its rim.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+
+    @ti.kernel
+    def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
+            cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+            warm: ti.types.ndarray(), out: ti.types.ndarray(), tol: ti.f64):
+        for i in range(Ra.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            pa, pb, face, pc, sn, gc, w = geo.disk_disk_warm(a, an, Ra[i], b, bn, Rb[i], tol, warm[i])
+            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            for k in ti.static(range(3)):
+                out[0, i, k] = pa[k]
+                out[0, i, 3 + k] = pb[k]
+                out[1, i, k] = rpa[k]
+                out[1, i, 3 + k] = rpb[k]
+            out[0, i, 6] = w
+            out[1, i, 6] = geo.WARM_OFFSET + geo.rim_angle(rpa, a, an)
+            out[1, i, 7] = geo.on_rim(rpa, a, Ra[i])
+            va, p1, q1, g1 = geo.rim_over_face(a, an, Ra[i], b, bn, Rb[i])
+            vb, p2, q2, g2 = geo.rim_over_face(b, bn, Rb[i], a, an, Ra[i])
+            ok, p3, q3, g3, th = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], warm[i] - geo.WARM_OFFSET)
+            out[0, i, 7] = 2 * (va + vb) + ok       # 1: the warm path decided this pose
+
+    rng = np.random.default_rng(20261215)
+    m = 1000
+    ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    n = len(Ra)
+    out = np.zeros((2, n, 8))
+    run(ca, na, Ra, cb, nb, Rb, np.zeros(n), out, 1e-4)          # cold: the reference's own angles
+    own = out[1, :, 6].copy()
+    warm = {"own": own, "near": own + rng.uniform(-0.1, 0.1, n),
+            "random": geo.WARM_OFFSET + rng.uniform(-np.pi, np.pi, n)}[start]
+    run(ca, na, Ra, cb, nb, Rb, warm, out, 1e-4)
+    new, ref = out
+    g_new = np.sum((new[:, 0:3] - new[:, 3:6]) ** 2, 1)
+    g_ref = np.sum((ref[:, 0:3] - ref[:, 3:6]) ** 2, 1)
+    err = np.abs(g_new - g_ref)
+    bad = np.flatnonzero(err > 1e-12 * g_ref + 1e-18)
+    assert bad.size == 0, f"{bad.size} squared distances off, worst {err[bad].max():.3e} at {bad[0]}"
+    # the warm start handed on: where the search ran and A's point is on its rim, its angle
+    handed = (new[:, 6] != warm) & (new[:, 6] != 0.0)
+    assert handed.sum() > 0.2 * n
+    d = np.angle(np.exp(1j * (new[handed, 6] - ref[handed, 6])))
+    close = (ref[handed, 7] == 1) & (g_ref[handed] > 1e-12)
+    assert np.abs(d[close]).max() < 1e-6
+    if start != "random":                    # the warm path decides many poses the closed forms leave
+        assert np.mean(new[:, 7] == 1) > 0.5             # measured: 0.65 (own, near)

@@ -166,8 +166,9 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
                 eb = geo.on_rim(pb, xj, R1j)
     if ti.static(not s.spheres_only):
         if fresh == 1:
-            pa, pb, ea, eb, face, pc, sn, gap_c = geo.body_body(
-                ki, xi, ni, R1i, kj, xj, nj, R1j, tol, s.has_segment_bodies)
+            pa, pb, ea, eb, face, pc, sn, gap_c, warm = geo.body_body(
+                ki, xi, ni, R1i, kj, xj, nj, R1j, tol, s.has_segment_bodies, s.pair_warm[i, k])
+            s.pair_warm[i, k] = warm
             if ti.static(s.contact_cache):
                 s.pair_epa[i, k] = -1
                 if face == 0 and ki == BodyKind.DISK and kj == BodyKind.DISK:

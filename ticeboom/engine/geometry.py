@@ -46,6 +46,10 @@ RIM_ITERS = 100      # refinement cap on a rim
 SEG_ITERS = 100      # along a segment (slopes can be nearly flat over a face)
 EDGE_FRAC = 1.0 - 1e-9
 FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair (is_fixed_point)
+# warm start of a disk pair's rim search (disk_disk_warm): WARM_OFFSET + the
+# rim angle of A's closest point in perpendicular_basis(n_A) [rad]; 0: none
+WARM_NONE = 0.0
+WARM_OFFSET = 8.0
 
 
 @ti.func
@@ -374,6 +378,44 @@ def rim_window(c, n, R, cb, nb, Rb):
 
 
 @ti.func
+def rim_angle(p, c, n):
+    """Angle of the point p about the centre c in perpendicular_basis(n) [rad]."""
+    u, v = perpendicular_basis(n)
+    d = p - c
+    return ti.atan2(d.dot(v), d.dot(u))
+
+
+@ti.func
+def rim_warm(c, n, R, cb, nb, Rb, th0):
+    """Shortcut of the rim searches from a warm start th0 (the rim angle of
+    A's closest point at this pair's last evaluation, in
+    perpendicular_basis(n)): the arc |theta - th0| <= h/2 is searched by
+    safeguarded Newton, and the result is kept only if it is a fixed point
+    of the two projections (is_fixed_point): then it is the closest pair of
+    the two disks, whatever the full searches would do. Where the floes
+    have moved little since, this holds for the rim-to-rim minima that
+    neither the closed forms nor rim_window take (the corners of the lens
+    of two stacked, slightly tilted floes). Returns (ok, p, q, g, theta)."""
+    ok = 0
+    p = c
+    q = c
+    g = 1e300
+    th = th0
+    u, v = perpendicular_basis(n)
+    half = math.pi / RIM_SAMPLES
+    g0, d0 = _rim_eval(c, u, v, R, th0 - half, cb, nb, Rb)
+    g1, d1 = _rim_eval(c, u, v, R, th0 + half, cb, nb, Rb)
+    if d0 < 0.0 and d1 > 0.0:
+        th = _refine_rim(c, u, v, R, th0 - half, th0 + half, d0, d1, th0, cb, nb, Rb)
+        p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
+        q, e = point_disk(p, cb, nb, Rb)
+        if is_fixed_point(p, q, c, n, R):
+            ok = 1
+            g = (p - q).norm_sqr()
+    return ok, p, q, g, th
+
+
+@ti.func
 def rim_vs_disk(c, n, R, cb, nb, Rb):
     """min over the rim of disk (c, n, R) of the distance to disk (cb, nb, Rb),
     as disk_disk_reference evaluates it: closed form when the rim's nearest
@@ -437,6 +479,13 @@ def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
 
 @ti.func
 def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
+    """disk_disk_warm without a warm start."""
+    pa, pb, face, pc, sn, gap_c, warm = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, WARM_NONE)
+    return pa, pb, face, pc, sn, gap_c
+
+
+@ti.func
+def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
     """Closest points (pa on core A, pb on core B) of two flat disks, a face
     flag, the point pc on A's plane where a face contact acts, the sine of
     the angle between the faces and the gap at pc.
@@ -467,9 +516,17 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
       full scan would find no nearer point outside it), with Newton
       started from the direction to the other disk;
     - the refinement of a bracketed minimum is safeguarded Newton
-      (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad."""
+      (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad;
+    - with a warm start (warm = WARM_OFFSET + the rim angle of A's closest
+      point at the pair's last evaluation, kept per pair slot), the rims are
+      first searched near it (rim_warm), kept only where the fixed-point
+      certificate proves the result the closest pair.
+    Returns the above and the warm start for the next evaluation (that of
+    the closest point when it is on A's rim and came from a rim search,
+    else the one given)."""
     pa = ca
     pb = cb
+    warm_out = warm
     if Ra == 0.0 and Rb == 0.0:
         pa = ca
         pb = cb
@@ -478,15 +535,32 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
         vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
         if va == 0 and vb == 0:
-            oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
-            if oka == 0:
-                a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
-            if is_fixed_point(a1, b1, ca, na, Ra):
-                gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
-            else:
-                okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
-                if okb == 0:
-                    b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
+            okw = 0
+            if warm != WARM_NONE:
+                okw, a1, b1, ga, th = rim_warm(ca, na, Ra, cb, nb, Rb, warm - WARM_OFFSET)
+                if okw == 1:
+                    gb = 1e300      # certified: the closest pair of the two disks
+                    if th > math.pi:            # the arc may cross +-pi
+                        th -= 2.0 * math.pi
+                    elif th < -math.pi:
+                        th += 2.0 * math.pi
+                    warm_out = WARM_OFFSET + th
+            if okw == 0:
+                oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
+                if oka == 0:
+                    a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
+                if is_fixed_point(a1, b1, ca, na, Ra):
+                    gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
+                else:
+                    okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
+                    if okb == 0:
+                        b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
+                warm_out = WARM_NONE
+                pw = a1
+                if ga > gb:
+                    pw = a2
+                if on_rim(pw, ca, Ra):
+                    warm_out = WARM_OFFSET + rim_angle(pw, ca, na)
         if ga <= gb:
             pa = a1
             pb = b1
@@ -494,7 +568,7 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
             pa = a2
             pb = b2
     face, pc, sn, gap_c = face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
-    return pa, pb, face, pc, sn, gap_c
+    return pa, pb, face, pc, sn, gap_c, warm_out
 
 
 @ti.func
@@ -680,11 +754,13 @@ def segment_ends(c, axis, half_length):
 
 
 @ti.func
-def body_body(ka, ca, na, Ra, kb, cb, nb, Rb, par_tol, with_segments: ti.template()):
+def body_body(ka, ca, na, Ra, kb, cb, nb, Rb, par_tol, with_segments: ti.template(), warm):
     """Closest points between two dynamic cores of kinds ka, kb.
-    Returns (pa, pb, edge_a, edge_b, face, pc, sn, gap_c): for a face contact
-    pc is the lens centre on A's core, sn the sine of the angle between the
-    faces and gap_c the gap measured at pc."""
+    Returns (pa, pb, edge_a, edge_b, face, pc, sn, gap_c, warm): for a face
+    contact pc is the lens centre on A's core, sn the sine of the angle
+    between the faces and gap_c the gap measured at pc; warm is the disk
+    pair's warm start for its next evaluation (disk_disk_warm)."""
+    warm_out = warm
     pa = ca
     pb = cb
     face = 0
@@ -692,10 +768,10 @@ def body_body(ka, ca, na, Ra, kb, cb, nb, Rb, par_tol, with_segments: ti.templat
     sn = 0.0
     gap_c = 0.0
     if ti.static(not with_segments):
-        pa, pb, face, pc, sn, gap_c = disk_disk(ca, na, Ra, cb, nb, Rb, par_tol)
+        pa, pb, face, pc, sn, gap_c, warm_out = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm)
     else:
         if ka == BodyKind.DISK and kb == BodyKind.DISK:
-            pa, pb, face, pc, sn, gap_c = disk_disk(ca, na, Ra, cb, nb, Rb, par_tol)
+            pa, pb, face, pc, sn, gap_c, warm_out = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm)
         elif ka == BodyKind.DISK:
             s0, s1 = segment_ends(cb, nb, Rb)
             pa, pb, face, pc, sn, gap_c = disk_segment(ca, na, Ra, s0, s1, par_tol)
@@ -719,7 +795,7 @@ def body_body(ka, ca, na, Ra, kb, cb, nb, Rb, par_tol, with_segments: ti.templat
             ea = on_rim(pa, ca, Ra)
         if kb == BodyKind.DISK:
             eb = on_rim(pb, cb, Rb)
-    return pa, pb, ea, eb, face, pc, sn, gap_c
+    return pa, pb, ea, eb, face, pc, sn, gap_c, warm_out
 
 
 @ti.func

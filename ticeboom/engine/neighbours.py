@@ -62,6 +62,8 @@ def save_old_lists(s: ti.template(), i):
     for k in range(s.pair_count[i]):
         s.old_j[i, k] = s.pair_j[i, k]
         s.old_ft[i, k] = s.pair_ft[i, k]
+        if ti.static(not s.spheres_only):
+            s.old_warm[i, k] = s.pair_warm[i, k]
         if ti.static(s.contact_cache):
             s.old_pa[i, k] = s.pair_pa[i, k]
             s.old_pb[i, k] = s.pair_pb[i, k]
@@ -156,6 +158,11 @@ def build_lists(s: ti.template(), i, skin):
         if found:
             ft = s.old_ft[i, o]
         s.pair_ft[i, k] = ft
+        if ti.static(not s.spheres_only):            # the rim search's warm start goes with its pair
+            warm = 0.0
+            if found:
+                warm = s.old_warm[i, o]
+            s.pair_warm[i, k] = warm
         if ti.static(s.contact_cache):           # the resting-pair geometry goes with its pair
             s.pair_epa[i, k] = -1
             if found:

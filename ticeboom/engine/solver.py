@@ -276,6 +276,10 @@ class Simulation:
         self.old_count = ti.field(i32, shape=n)
         self.old_j = ti.field(i32, shape=(n, M))
         self.old_ft = V3((n, M))
+        # per slot, the warm start of a disk pair's rim search (geometry.disk_disk_warm;
+        # 0: none), carried with the pair like its history; none in a scene of spheres
+        W = (1, 1) if self.spheres_only else (n, M)
+        self.pair_warm, self.old_warm = ti.field(f64, shape=W), ti.field(f64, shape=W)
         # resting-pair shortcut (Numerics.reuse_distance): per slot the closest
         # points in the two body frames, the pose of j relative to i they were
         # computed at (offset in i's frame, relative quaternion) and the epochs
@@ -434,6 +438,8 @@ class Simulation:
     # body_n: recomputed on restore; an older checkpoint without the drift
     # fields keeps this simulation's until the next rebuild (the validity
     # test holds for any common drift, motion.move_body)
+    # absent from checkpoints of session 10 and before: the rim searches start cold
+    _WARM_FIELDS = ("pair_warm", "old_warm")
     _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build")
 
     def _reset_reuse(self):
@@ -780,6 +786,9 @@ class Simulation:
         for k in self._TRANSIENT_FIELDS:       # written and read within one step: absent from older checkpoints
             if k not in arrays and k in fields:
                 arrays[k] = fields[k].to_numpy()
+        for k in self._WARM_FIELDS:            # older checkpoints: no warm starts
+            if k not in arrays and k in fields:
+                arrays[k] = np.zeros_like(fields[k].to_numpy())
         missing = set(fields) - set(arrays)
         missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
         if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh
