@@ -50,6 +50,7 @@ FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair
 # rim angle of A's closest point in perpendicular_basis(n_A) [rad]; 0: none
 WARM_NONE = 0.0
 WARM_OFFSET = 8.0
+WARM_ITERS = 8       # Newton steps from a warm start before the full search takes over
 
 
 @ti.func
@@ -389,10 +390,12 @@ def rim_angle(p, c, n):
 def rim_warm(c, n, R, cb, nb, Rb, th0):
     """Shortcut of the rim searches from a warm start th0 (the rim angle of
     A's closest point at this pair's last evaluation, in
-    perpendicular_basis(n)): the arc |theta - th0| <= h/2 is searched by
-    safeguarded Newton, and the result is kept only if it is a fixed point
-    of the two projections (is_fixed_point): then it is the closest pair of
-    the two disks, whatever the full searches would do. Where the floes
+    perpendicular_basis(n)): Newton on dg/dtheta from th0 (at most
+    WARM_ITERS steps, none larger than h/2, none where g'' <= 0), and the
+    result is kept only if it converged (a step below 1e-13 rad, as
+    _refine_rim stops) and is a fixed point of the two projections
+    (is_fixed_point): then it is the closest pair of the two disks, whatever
+    the full searches would do, so no bracket is needed. Where the floes
     have moved little since, this holds for the rim-to-rim minima that
     neither the closed forms nor rim_window take (the corners of the lens
     of two stacked, slightly tilted floes). Returns (ok, p, q, g, theta)."""
@@ -403,10 +406,19 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
     th = th0
     u, v = perpendicular_basis(n)
     half = math.pi / RIM_SAMPLES
-    g0, d0 = _rim_eval(c, u, v, R, th0 - half, cb, nb, Rb)
-    g1, d1 = _rim_eval(c, u, v, R, th0 + half, cb, nb, Rb)
-    if d0 < 0.0 and d1 > 0.0:
-        th = _refine_rim(c, u, v, R, th0 - half, th0 + half, d0, d1, th0, cb, nb, Rb)
+    conv = 0
+    for it in range(WARM_ITERS):
+        g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
+        if not dd > 0.0:
+            break
+        step = -d / dd
+        if ti.abs(step) > half:
+            break
+        th += step
+        if ti.abs(step) < 1e-13:
+            conv = 1
+            break
+    if conv == 1:
         p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
         q, e = point_disk(p, cb, nb, Rb)
         if is_fixed_point(p, q, c, n, R):
