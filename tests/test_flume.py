@@ -290,14 +290,17 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     assert end == pytest.approx(s["boom_force_N"], rel=0.15)
     assert len(j.fig9_H_m) >= 3 and all(0 < h < 0.06 for h in j.fig9_H_m)
     # at rest, the force through a cross-section is the drag minus the wall
-    # shear upstream of it (Fig. 8's integral), to a few per cent of the boom load
+    # shear upstream of it (Fig. 8's integral), to a few per cent of the
+    # total load (the boom's share of it is chaotic: over eleven runs with
+    # water speeds x (1 + k 1e-9) the two differed by 0.001-0.128 N, at
+    # F_boom 0.80-1.38 N and a steady total of 1.78-1.82 N; session 11)
     from ticeboom.jamtheory import equilibrium_snapshot, section_force
     snap = equilibrium_snapshot(d)
     for k in (len(j.fig8_x_star) // 2, 3 * len(j.fig8_x_star) // 4):
         xs = j.edge_x_m + j.fig8_x_star[k] * j.width_m
         through = section_force(snap["x"], snap["pair_i"], snap["pair_j"], snap["pair_force"], xs)
         integral = j.fig8_f_star[k] * j.tau_Pa * j.width_m ** 2
-        assert through == pytest.approx(integral, abs=0.1 * s["boom_force_N"])
+        assert through == pytest.approx(integral, abs=0.1 * (s["boom_force_N"] + s["wall_force_N"]))
     assert (tmp_path / "fig8.png").stat().st_size > 10_000 and (tmp_path / "jam_theory.json").is_file()
 
 
