@@ -990,6 +990,18 @@ def reference_pairs(rng, m):
             cat([cb1, cb2, cb3]), cat([nb1, nb2, nb3]), cat([Rb1, Rb2, Rb3]))
 
 
+def assert_same_squared_distances(new, ref):
+    """Rows (pa, pb, ...) of a fast and a reference search: the squared
+    distances |pa - pb|^2 agree to 1e-12 relative (+1e-18 m^2). Returns the
+    reference's."""
+    g_new = np.sum((new[:, 0:3] - new[:, 3:6]) ** 2, 1)
+    g_ref = np.sum((ref[:, 0:3] - ref[:, 3:6]) ** 2, 1)
+    err = np.abs(g_new - g_ref)
+    bad = np.flatnonzero(err > 1e-12 * g_ref + 1e-18)
+    assert bad.size == 0, f"{bad.size} squared distances off, worst {err[bad].max():.3e} at {bad[0]}"
+    return g_ref
+
+
 def test_disk_disk_matches_reference(probe):
     # The fast disk_disk (closed forms first, Newton refinement) must find
     # the fixed point of the former algorithm: squared distance to 1e-12
@@ -1029,11 +1041,7 @@ def test_disk_disk_matches_reference(probe):
     out = np.zeros((2, len(Ra), 12))
     both(ca, na, Ra, cb, nb, Rb, out, 1e-4)
     new, ref = out
-    g_new = np.sum((new[:, 0:3] - new[:, 3:6]) ** 2, 1)
-    g_ref = np.sum((ref[:, 0:3] - ref[:, 3:6]) ** 2, 1)
-    err = np.abs(g_new - g_ref)
-    bad = np.flatnonzero(err > 1e-12 * g_ref + 1e-18)
-    assert bad.size == 0, f"{bad.size} squared distances off, worst {err[bad].max():.3e} at {bad[0]}"
+    g_ref = assert_same_squared_distances(new, ref)
     # the families sample touching floes (core distance below 2 R2) and intersecting cores
     fam = np.tile(np.repeat([0, 1, 2], m), 2)
     for f in (0, 1):
@@ -1180,11 +1188,7 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
             "random": geo.WARM_OFFSET + rng.uniform(-np.pi, np.pi, n)}[start]
     run(ca, na, Ra, cb, nb, Rb, warm, out, 1e-4)
     new, ref = out
-    g_new = np.sum((new[:, 0:3] - new[:, 3:6]) ** 2, 1)
-    g_ref = np.sum((ref[:, 0:3] - ref[:, 3:6]) ** 2, 1)
-    err = np.abs(g_new - g_ref)
-    bad = np.flatnonzero(err > 1e-12 * g_ref + 1e-18)
-    assert bad.size == 0, f"{bad.size} squared distances off, worst {err[bad].max():.3e} at {bad[0]}"
+    g_ref = assert_same_squared_distances(new, ref)
     # the warm start handed on: where the search ran and A's point is on its rim, its angle
     handed = (new[:, 6] != warm) & (new[:, 6] != 0.0)
     assert handed.sum() > 0.2 * n
