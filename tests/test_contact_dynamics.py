@@ -173,3 +173,43 @@ def test_sphere_only_scene_matches_the_general_path():
     assert np.abs(x0 - x1).max() < 1e-13                    # measured: 1e-16 m, 4e-15 m/s, 7e-14 rad/s
     assert np.abs(v0 - v1).max() < 1e-11 and np.abs(v0).max() > 0.1
     assert np.abs(w0 - w1).max() < 1e-11 * np.abs(w0).max() and np.abs(w0).max() > 1.0
+
+
+def test_spheres_without_orientation_move_as_with_it():
+    # Numerics.sphere_orientation = False leaves q at its initial value (as
+    # LAMMPS' fix nve/sphere does): no force on a sphere depends on it, and for
+    # isotropic inertia Euler's equations hold in the fixed initial frame.
+    from ticeboom.builder import Numerics
+    from ticeboom.packs import dense_pack
+    runs = []
+    for track in (True, False):
+        sb = dense_pack(64, sphere=True, numerics=Numerics(dt=5e-4, sphere_orientation=track))
+        sim = sb.build()
+        assert sim.orientation == track
+        sim.advance(600, loads=False)
+        st = sim.state()
+        runs.append((st["x"], st["v"], st["w"], st["q"], sim.energy().kinetic_rotation))
+        sim.release()
+    (x0, v0, w0, q0, k0), (x1, v1, w1, q1, k1) = runs
+    assert np.abs(q0 - [1, 0, 0, 0]).max() > 1e-3           # tracked: the spheres turned
+    assert np.array_equal(q1, np.tile([1.0, 0, 0, 0], (64, 1)))
+    # The same motion to rounding, amplified by the settling pack's chaos
+    # (measured: 1e-9 m after 200 steps, 1e-7 m after 600; turns up to 0.77 rad)
+    assert np.abs(x0 - x1).max() < 1e-6 and np.abs(v0).max() > 0.1
+    assert np.abs(v0 - v1).max() < 1e-4
+    # the spins agree in the world frame (3e-5 of the largest, measured), not
+    # in the body frames, which the tracked run turned (0.4 of it)
+    from scipy.spatial.transform import Rotation
+    w0_world = Rotation.from_quat(q0[:, [1, 2, 3, 0]]).apply(w0)
+    wmax = np.abs(w1).max()
+    assert np.abs(w0_world - w1).max() < 1e-3 * wmax and wmax > 1.0
+    assert np.abs(w0 - w1).max() > 0.1 * wmax
+    assert k1 == pytest.approx(k0, rel=1e-3)
+
+
+def test_sphere_orientation_off_is_refused_for_disks():
+    from ticeboom.errors import SceneError
+    sb = builder(sphere_orientation=False)
+    sb.add_floes([[0.0, 0.0, 0.0]], R1, R2)
+    with pytest.raises(SceneError, match="numerics.sphere_orientation"):
+        sb.build()

@@ -197,3 +197,61 @@ def test_lists_follow_the_drift_of_the_whole_and_miss_no_contact():
     sim.advance(600, loads=False)
     assert sim.rebuild_count == 1                                 # the first build only
     sim.release()
+
+
+def _spheres_at_walls(far_planes: int):
+    """A raft of spheres drifting as a whole (no gravity) from well beyond
+    the skin against one wall, then back against the other, plus
+    `far_planes` planes far behind them (more than 31 planes: no per-body
+    plane lists, every plane checked every step)."""
+    sb = builder(dt=5e-4, skin=0.004)
+    sb.add_plane((0, 0, -1.0), (0, 0, 1), "wall", name="bed")
+    sb.add_plane((-0.5, 0, 0), (1, 0, 0), "wall", name="left")
+    sb.add_plane((0.3, 0, 0), (-1, 0, 0), "wall", name="right")
+    for k in range(far_planes):
+        sb.add_plane((0, -50.0 - k, 0), (0, 1, 0), "wall", name=f"far{k}")
+    r = R1 + R2
+    d = 2 * r + 1e-3
+    x = [[-0.2, a * d, 0.0] for a in range(3)]
+    sb.add_floes(x, 0.0, r, v=np.tile([-1.0, 0.05, 0.0], (3, 1)))
+    return sb.build()
+
+
+def test_planes_beyond_reach_are_skipped_without_changing_a_bit():
+    # Stage 1 looks only at the planes listed at the last build
+    # (neighbours.planes_within_reach); a body moving a skin from its build
+    # position forces a rebuild, even where all drift together (which keeps
+    # the pair lists). The same spheres with 29 more far planes (32: no
+    # lists) run the same to the bit, both wall impacts included.
+    runs = []
+    for extra in (0, 29):
+        sim = _spheres_at_walls(extra)
+        assert sim.plane_lists == (extra == 0)
+        if extra == 0:
+            assert (sim.body_planes.to_numpy() == 0).all()       # no plane within reach at the start
+        loads = sim.advance(2400)
+        st = sim.state()
+        runs.append((st["x"], st["v"], st["w"], sim.energy().damping, loads[:, :3]))
+        sim.release()
+    (x0, v0, w0, d0, l0), (x1, v1, w1, d1, l1) = runs
+    assert (np.abs(l0[:, 1:3, 0]).max(axis=0) > 1.0).all()     # both walls were hit
+    assert v0[:, 0].max() < 0.0 and x0[:, 0].min() > -0.5    # back from the second, inside both
+    assert np.array_equal(x0, x1) and np.array_equal(v0, v1) and np.array_equal(w0, w1)
+    assert np.array_equal(l0, l1) and d0 == d1 > 0.0
+
+
+def test_checkpoint_without_plane_lists_restores_checking_every_plane():
+    sim = _spheres_at_walls(0)
+    sim.advance(300, loads=False)
+    arrays, host = sim.full_state()
+    x_ref = None
+    ref = _spheres_at_walls(0)
+    ref.advance(600, loads=False)
+    x_ref = ref.state()["x"]
+    ref.release()
+    old = {k: v for k, v in arrays.items() if k not in sim._PLANE_FIELDS}
+    sim.restore(old, host)
+    assert (sim.body_planes.to_numpy() == -1).all()        # every plane until the next build
+    sim.advance(300, loads=False)
+    assert np.array_equal(sim.state()["x"], x_ref)
+    sim.release()

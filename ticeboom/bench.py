@@ -47,15 +47,23 @@ def _state_summary(sim) -> dict:
                 ke_rotation=e.kinetic_rotation, energy_balance_error=e.balance_error)
 
 
+def bench_pack(n: int, sphere: bool):
+    """The bench's pack (packs.dense_pack at dt = 1 ms). Spheres run as
+    LAMMPS' fix nve/sphere does, without an orientation
+    (Numerics.sphere_orientation = False: it enters no force)."""
+    from .builder import Numerics
+    from .packs import dense_pack
+    return dense_pack(n, sphere=sphere, numerics=Numerics(dt=1e-3, sphere_orientation=not sphere))
+
+
 def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int, repeat: int = 1) -> dict:
     """One case in this process: build, first step, settle, then `repeat`
     consecutive timed runs of `steps` steps; the throughput is that of the
     fastest run (the least disturbed by other load on the machine)."""
     from . import init
-    from .packs import dense_pack
     init("cpu", threads=threads)
     t0 = time.perf_counter()
-    sim = dense_pack(n, sphere=sphere).build()
+    sim = bench_pack(n, sphere).build()
     t1 = time.perf_counter()
     sim.advance(1, loads=False)
     t2 = time.perf_counter()
@@ -138,8 +146,7 @@ def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> di
         sim, n = _flume_sim()
         loads = True
     else:
-        from .packs import dense_pack
-        sim = dense_pack(n, sphere=(kind == "sphere")).build()
+        sim = bench_pack(n, kind == "sphere").build()
         loads = False
     sim.advance(max(1, settle), loads=loads)
     res = dict(kind=kind, bodies=n, threads=threads, steps=steps, settle=settle)

@@ -54,6 +54,13 @@ class Numerics:
     reuse_distance^2 / R1 (the distance is stationary at the closest
     points). Floes at rest in a jam, or a jam creeping as a block, then
     skip the rim search.
+    sphere_orientation: integrate the orientation quaternion of a scene
+    whose bodies are all spheres (R1 = 0). A sphere's orientation enters no
+    force (its inertia is isotropic and its contacts, buoyancy and drag do
+    not depend on it), so False keeps q at its initial value, as LAMMPS' fix
+    nve/sphere does, and skips the quaternion update; the angular velocity
+    is then that of the initial body frame. Must stay True where any body
+    is a disk with R1 > 0 or a capsule.
     """
     dt: float = 1e-3
     skin: float = 4e-3
@@ -66,6 +73,7 @@ class Numerics:
     load_chunk: int = 1000
     check_stability: bool = True
     reuse_distance: float = 0.0
+    sphere_orientation: bool = True
 
 
 @dataclass(frozen=True)
@@ -405,6 +413,12 @@ class SceneBuilder:
         if not (np.isfinite(num.reuse_distance) and 0.0 <= num.reuse_distance <= 0.1 * num.skin):
             raise SceneError("numerics.reuse_distance", num.reuse_distance,
                              f"0 (off) to 0.1 x skin = {0.1 * num.skin:.3g} m")
+        if num.sphere_orientation is not True and num.sphere_orientation is not False:
+            raise SceneError("numerics.sphere_orientation", num.sphere_orientation, "True or False")
+        if not num.sphere_orientation and not (np.all(B["kind"] == 0) and np.all(B["R1"] == 0.0)):
+            raise SceneError("numerics.sphere_orientation", False,
+                             "True unless every body is a sphere (R1 = 0): a disk's or capsule's "
+                             "orientation enters its contacts")
         for nm in ("kn", "kt_ratio"):
             if not getattr(con, nm) > 0:
                 raise SceneError(f"contact.{nm}", getattr(con, nm), "> 0 required")

@@ -269,8 +269,13 @@ def body_contacts(s: ti.template(), i, rec, parity):
                 record_load(s, rec, s.n_planes + g, -f, (cp - 0.5 * (a0 + a1)).cross(-f))
             e_damp += p_damp * dt
             e_slip += slip
+    listed = -1                           # every plane, unless the build listed them
+    if ti.static(s.plane_lists):
+        listed = s.body_planes[i]
     if ti.static(s.n_planes > 0):
         for p in range(s.n_planes):
+            if (listed >> p) & 1 == 0:
+                continue
             ft_old = s.plane_ft[i, p]
             touching = 0
             f = vec3(0.0)

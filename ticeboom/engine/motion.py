@@ -11,6 +11,9 @@ q^{n+1} = q^n + dt qdot(q^{n+1/2}, w^{n+1/2}), renormalised. The EXPONENTIAL
 scheme replaces the quaternion step by the exact map q^n (x) exp(dt w/2).
 A roll-locked body (a boom log held by its cable connections) keeps zero
 spin about its own axis (body z): a kinematic constraint that does no work.
+A scene of spheres with Numerics.sphere_orientation = False keeps q fixed:
+for isotropic inertia Euler's equations hold in any fixed frame, so the
+angular velocity is integrated in the initial body frame.
 """
 import taichi as ti
 
@@ -109,16 +112,18 @@ def move_body(s: ti.template(), i):
             al[2] = 0.0
         s.body_w[i] = w
         s.body_alpha[i] = al
-        q_new = advance_quaternion(q, w, dt, s.exponential)
-        s.body_q[i] = q_new
-        s.body_n[i] = quat.rotate(q_new, ti.math.vec3(0.0, 0.0, 1.0))
+        if ti.static(s.orientation):
+            q_new = advance_quaternion(q, w, dt, s.exponential)
+            s.body_q[i] = q_new
+            s.body_n[i] = quat.rotate(q_new, ti.math.vec3(0.0, 0.0, 1.0))
     s.body_vp[i], s.body_wp[i] = predict(s, i)
     # lists stay valid while no core point has moved by more than the skin
     # relative to any other body's: each body's translation from a common
     # drift c (any c will do; the lists' velocity midrange since the build,
     # so a cover drifting as a whole keeps its lists) plus the rim chord of
-    # its rotation within half the skin. A static segment does not drift:
-    # there each body's own displacement must stay within the skin.
+    # its rotation within half the skin. A static segment or a listed plane
+    # (neighbours.planes_within_reach) does not drift: there each body's own
+    # displacement must stay within the skin.
     d = s.body_x[i] - s.body_x_ref[i]
     chord = 0.0                          # a sphere's rotation moves no core point
     if ti.static(not s.spheres_only):
@@ -126,7 +131,7 @@ def move_body(s: ti.template(), i):
     c = s.drift_v[None] * (dt * (s.since_build[None] + 1))
     if not ((d - c).norm() + chord <= 0.5 * s.skin[None]):
         ti.atomic_or(s.status[None], 1)
-    if ti.static(s.n_segs > 0):
+    if ti.static(s.n_segs > 0 or s.plane_lists):
         if not (d.norm() + chord <= s.skin[None]):
             ti.atomic_or(s.status[None], 1)
     if not (v.norm_sqr() <= s.max_speed[None] ** 2):      # also true for NaN

@@ -117,10 +117,28 @@ def keep_pair(s: ti.template(), i, j, skin) -> ti.i32:
     keeps floes stacked with a gap wider than the skin."""
     d = s.body_x[j] - s.body_x[i]
     ok = within_reach(s, i, j, d, skin)
-    if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
-        r = ti.max(s.body_rho[i], s.body_rho[j]) + skin
-        ok = d[0] * d[0] + d[1] * d[1] <= r * r or slabs_overlap(s, i, j, d, skin)
+    if ti.static(not s.spheres_only):    # two spheres within reach pass both tests
+        if ok and s.body_kind[i] == BodyKind.DISK and s.body_kind[j] == BodyKind.DISK:
+            r = ti.max(s.body_rho[i], s.body_rho[j]) + skin
+            ok = d[0] * d[0] + d[1] * d[1] <= r * r or slabs_overlap(s, i, j, d, skin)
     return ok
+
+
+@ti.func
+def planes_within_reach(s: ti.template(), i, skin) -> ti.i32:
+    """Bit mask of the planes that body i may touch (active or not) while it
+    moves less than the skin (motion.move_body checks it): a core point
+    within R2 + skin in front, or less than depth + skin behind. A plane
+    outside it is not looked at by stage 1 until the next build; its slot is
+    already empty (a contact ends at R2)."""
+    mask = 0
+    R1 = s.body_R1[i]
+    R2 = s.body_R2[i]
+    for p in range(s.n_planes):
+        sc = (s.body_x[i] - s.plane_point[p]).dot(s.plane_normal[p])
+        if sc - R1 < R2 + skin and sc + R1 > -s.plane_depth[p] - skin:
+            mask |= 1 << p
+    return mask
 
 
 @ti.func
@@ -178,6 +196,8 @@ def build_lists(s: ti.template(), i, skin):
         ti.atomic_max(s.overflow[1], r + 1)
     s.body_x_ref[i] = s.body_x[i]
     s.body_q_ref[i] = s.body_q[i]
+    if ti.static(s.plane_lists):
+        s.body_planes[i] = planes_within_reach(s, i, skin)
     if ti.static(s.n_segs > 0):
         col = ci[0] * s.grid_dims[1] + ci[1]
         sc = 0

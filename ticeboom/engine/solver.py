@@ -151,9 +151,14 @@ class Simulation:
         I = np.asarray(scene.inertia, float).reshape(self.n, 3)
         self.isotropic = bool(np.all(I[:, 0] == I[:, 1]) and np.all(I[:, 1] == I[:, 2]))
         self.rotation = True
+        # a scene of spheres may leave q alone: no force depends on it (Numerics.sphere_orientation)
+        self.orientation = not (self.spheres_only and not num.sphere_orientation)
         self.exponential = num.rotation == RotationScheme.EXPONENTIAL
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
         self.contact_cache = bool(num.reuse_distance > 0)    # resting-pair shortcut compiled in
+        # per body, a bit mask of the planes within reach at the last list build
+        # (neighbours.build_lists); with more planes than bits, every plane is checked
+        self.plane_lists = bool(0 < self.n_planes <= 31)
         self.chunk = int(num.load_chunk)
         self.fused = fused_steps()                     # several steps per launch (serial CPU)
         w = scene.water
@@ -239,6 +244,7 @@ class Simulation:
         self.plane_material = ti.field(i32, shape=P)
         self.plane_active = ti.field(i32, shape=P)
         self.plane_depth = ti.field(f64, shape=P)
+        self.body_planes = ti.field(i32, shape=n)     # planes within reach at the last build (bit p: plane p)
         T = max(self.n_tethers, 1)
         self.teth_body = ti.field(i32, shape=(T, 2))
         self.teth_slot = ti.field(i32, shape=(T, 2))
@@ -440,6 +446,8 @@ class Simulation:
     # test holds for any common drift, motion.move_body)
     # absent from checkpoints of session 10 and before: the rim searches start cold
     _WARM_FIELDS = ("pair_warm", "old_warm")
+    # absent from checkpoints of session 11 and before: every plane is checked until the next build
+    _PLANE_FIELDS = ("body_planes",)
     _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build")
 
     def _reset_reuse(self):
@@ -499,8 +507,12 @@ class Simulation:
             self.fused_out[None] = 8 * done + st
         return self.fused_out[None]
 
-    @ti.kernel
-    def _rebuild_kernel(self) -> ti.i32:
+    @ti.func
+    def _rebuild_stages(self):
+        """The list rebuild: its loops are parallel where called at a kernel's
+        top level (_rebuild_kernel), serial inside a serial loop
+        (_rebuild_serial_kernel, where Taichi also turns the atomics into
+        plain loads and stores)."""
         skin = self.skin[None]
         for k in range(3):
             self.overflow[k] = 0
@@ -543,11 +555,30 @@ class Simulation:
         if self.v_lo[None][0] <= self.v_hi[None][0]:
             self.drift_v[None] = 0.5 * (self.v_lo[None] + self.v_hi[None])
         self.since_build[None] = 0
-        over = 0                          # 1 if a list was cut short (the host then reads `overflow`)
+
+    @ti.func
+    def _overflowed(self) -> ti.i32:
+        """1 if a list was cut short (the host then reads `overflow`)."""
+        over = 0
         if self.overflow[0] > self.max_pairs or self.overflow[1] > self.max_pairs or \
                 self.overflow[2] > self.max_spairs:
             over = 1
         return over
+
+    @ti.kernel
+    def _rebuild_kernel(self) -> ti.i32:
+        self._rebuild_stages()
+        return self._overflowed()
+
+    @ti.kernel
+    def _rebuild_serial_kernel(self) -> ti.i32:
+        """_rebuild_kernel as one serial task (one CPU thread: runtime.fused_steps):
+        the same loops in the same order, so the same lists, without the
+        atomics' locked instructions."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self._rebuild_stages()
+        return self._overflowed()
 
     @ti.kernel
     def _update_derived(self):
@@ -565,7 +596,7 @@ class Simulation:
 
     # ---------------------------------------------------------------- stepping
     def _rebuild(self):
-        over = self._rebuild_kernel()
+        over = self._rebuild_serial_kernel() if self.fused else self._rebuild_kernel()
         self.rebuild_count += 1
         if not over:
             return
@@ -789,6 +820,9 @@ class Simulation:
         for k in self._WARM_FIELDS:            # older checkpoints: no warm starts
             if k not in arrays and k in fields:
                 arrays[k] = np.zeros_like(fields[k].to_numpy())
+        for k in self._PLANE_FIELDS:           # older checkpoints: all planes listed
+            if k not in arrays and k in fields:
+                arrays[k] = np.full_like(fields[k].to_numpy(), -1)
         missing = set(fields) - set(arrays)
         missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
         if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh
