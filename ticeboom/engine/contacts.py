@@ -4,9 +4,12 @@ static bodies (narrow phase from geometry, law from contact_law).
 Body i evaluates the pairs (i, j > i) of its half list and stores, per slot,
 the force on i, both lever arms, the overlap and the tangential history.
 Its contacts with static segments and planes are summed into
-body_f_static / body_t_static, and their reaction is added to the static
-body's load with integer (fixed-point) atomics, so loads are exact sums
-independent of thread order. Dissipated energies are accumulated per body.
+body_f_static / body_t_static and kept per slot; their reactions are summed
+into the static bodies' loads after the parallel loops (static_loads, in
+the serial stage 3), in integer fixed point, so loads are exact sums
+independent of thread order and no thread waits on another's cache line (a
+bed under a thousand bodies was one shared row). Dissipated energies are
+accumulated per body.
 """
 import taichi as ti
 
@@ -36,6 +39,30 @@ def record_load(s: ti.template(), rec, g, f, moment):
     for c in ti.static(range(3)):
         ti.atomic_add(s.load_hist[rec, g, c], ti.cast(f[c] * LOAD_SCALE, ti.i64))
         ti.atomic_add(s.load_hist[rec, g, 3 + c], ti.cast(moment[c] * LOAD_SCALE, ti.i64))
+
+
+@ti.func
+def static_loads(s: ti.template(), rec):
+    """The loads of this step on the planes and static segments (row rec):
+    the reactions of the touching slots stage 1 kept, body by body. One
+    serial pass (stage 3)."""
+    for i in range(s.n):
+        if s.body_active[i] == 1:
+            if ti.static(s.n_segs > 0):
+                for k in range(s.spair_count[i]):
+                    if s.spair_delta[i, k] > 0.0:
+                        g = s.spair_id[i, k]
+                        f = s.spair_force[i, k]
+                        mid = 0.5 * (s.seg_a[g] + s.seg_b[g])
+                        record_load(s, rec, s.n_planes + g, -f, (s.spair_cp[i, k] - mid).cross(-f))
+            if ti.static(s.n_planes > 0):
+                listed = -1
+                if ti.static(s.plane_lists):
+                    listed = s.body_planes[i]
+                for p in range(s.n_planes):
+                    if (listed >> p) & 1 == 1 and s.plane_delta[i, p] > 0.0:
+                        f = s.plane_force[i, p]
+                        record_load(s, rec, p, -f, (s.plane_cp[i, p] - s.plane_point[p]).cross(-f))
 
 
 @ti.func
@@ -266,7 +293,6 @@ def body_contacts(s: ti.template(), i, rec, parity):
             if touching == 1:
                 fs += f
                 ts += (cp - xi).cross(f)
-                record_load(s, rec, s.n_planes + g, -f, (cp - 0.5 * (a0 + a1)).cross(-f))
             e_damp += p_damp * dt
             e_slip += slip
     listed = -1                           # every plane, unless the build listed them
@@ -316,7 +342,6 @@ def body_contacts(s: ti.template(), i, rec, parity):
             else:
                 fs += f
                 ts += (cp - xi).cross(f)
-                record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
             if near == 1 or s.plane_delta[i, p] != 0.0 or slip != 0.0:
                 # a far plane's slot that is already empty is not rewritten
                 # (its contact point is read only where the overlap is > 0)
@@ -345,7 +370,8 @@ def body_contacts(s: ti.template(), i, rec, parity):
                     fa = -f0
                     if other == 0:
                         fa = f0
-                    record_load(s, rec, slot, fa, vec3(0.0))
+                    if rec >= 0:                       # a few boom ends: atomics do not collide
+                        record_load(s, rec, slot, fa, vec3(0.0))
                     e_damp += p_diss * dt
                 elif side == 0:                        # body-body tether: count its dissipation once
                     e_damp += p_diss * dt

@@ -162,7 +162,8 @@ def build_lists(s: ti.template(), i, skin):
                             k -= 1
                         s.pair_j[i, k] = j
                     cnt += 1
-    ti.atomic_max(s.overflow[0], cnt)
+    if cnt > s.max_pairs:                     # recorded only when over (the host names the limit)
+        ti.atomic_max(s.overflow[0], cnt)
     cnt = ti.min(cnt, s.max_pairs)
     s.pair_count[i] = cnt
     # carry history: both lists sorted, merge
@@ -193,7 +194,8 @@ def build_lists(s: ti.template(), i, skin):
         r = ti.atomic_add(s.rev_count[j], 1)
         if r < s.max_pairs:
             s.rev_ref[j, r] = i * s.max_pairs + k
-        ti.atomic_max(s.overflow[1], r + 1)
+        else:
+            ti.atomic_max(s.overflow[1], r + 1)
     s.body_x_ref[i] = s.body_x[i]
     s.body_q_ref[i] = s.body_q[i]
     if ti.static(s.plane_lists):
@@ -210,7 +212,8 @@ def build_lists(s: ti.template(), i, skin):
                 if sc < s.max_spairs:
                     s.spair_id[i, sc] = g
                 sc += 1
-        ti.atomic_max(s.overflow[2], sc)
+        if sc > s.max_spairs:
+            ti.atomic_max(s.overflow[2], sc)
         sc = ti.min(sc, s.max_spairs)
         s.spair_count[i] = sc
         o = 0

@@ -470,9 +470,12 @@ class Simulation:
                 motion.move_body(self, i)                 # stage 2: integrate
 
     @ti.func
-    def _stage_3(self, parity):
-        """Stage 3, serial: Eq. 4's section sums for the next step, and the
-        count of steps since the last list build."""
+    def _stage_3(self, rec, parity):
+        """Stage 3, serial: the static bodies' loads (row rec; none if rec < 0),
+        Eq. 4's section sums for the next step, and the count of steps since
+        the last list build."""
+        if rec >= 0:
+            contacts.static_loads(self, rec)
         if ti.static(self.has_water):
             water.section_sums(self, parity)
         self.since_build[None] += 1
@@ -483,7 +486,7 @@ class Simulation:
         self._stages_1_2(rec, parity)
         ti.loop_config(serialize=True)
         for _ in range(1):                                # one serial task: its inner loops stay serial
-            self._stage_3(parity)
+            self._stage_3(rec, parity)
         return self.status[None]
 
     @ti.kernel
@@ -500,8 +503,11 @@ class Simulation:
             while done < nmax and st == 0:
                 self.status[None] = 0
                 parity = (parity0 + done) % 2
-                self._stages_1_2(rec0 + done, parity)
-                self._stage_3(parity)
+                rec = -1                                  # no load rows (advance(loads=False))
+                if rec0 >= 0:
+                    rec = rec0 + done
+                self._stages_1_2(rec, parity)
+                self._stage_3(rec, parity)
                 st = self.status[None]
                 done += 1
             self.fused_out[None] = 8 * done + st
@@ -529,11 +535,12 @@ class Simulation:
             if self.body_active[i] == 1:
                 c = neighbours.cell_index(self, neighbours.cell_coords(self, self.body_x[i]))
                 ti.atomic_add(self.cell_count[c], 1)
-                v = self.body_v[i]
-                for d in ti.static(range(3)):
-                    ti.atomic_min(self.v_lo[None][d], v[d])
-                    ti.atomic_max(self.v_hi[None][d], v[d])
             self.body_cell[i] = c
+        ti.loop_config(serialize=True)        # one pass, not float atomics on one shared line
+        for i in range(self.n):
+            if self.body_active[i] == 1:
+                self.v_lo[None] = ti.min(self.v_lo[None], self.body_v[i])
+                self.v_hi[None] = ti.max(self.v_hi[None], self.body_v[i])
         ti.loop_config(serialize=True)
         for c in range(self.n_cells):
             self.cell_start[c + 1] = self.cell_start[c] + self.cell_count[c]
@@ -627,11 +634,12 @@ class Simulation:
             self._clear_loads(m)
             r = 0
             while r < m:
+                row = r if loads else -1
                 if self.fused:
-                    code = self._steps_kernel(r, self.step_count % 2, 1 if self.step_count == 0 else m - r)
+                    code = self._steps_kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
                     k, st = code >> 3, code & 7
                 else:
-                    k, st = 1, self._step_kernel(r, self.step_count % 2)
+                    k, st = 1, self._step_kernel(row, self.step_count % 2)
                 r += k
                 for _ in range(k):
                     self.step_count += 1
