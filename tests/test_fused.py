@@ -1,5 +1,7 @@
 """Several steps per kernel launch (runtime.fused_steps, serial CPU) against
-one launch per step: the same run bit for bit."""
+one launch per step, and the list rebuild as one serial task
+(runtime.serial_rebuild) against its parallel loops: the same run bit for
+bit."""
 import numpy as np
 import pytest
 
@@ -14,8 +16,8 @@ def _run(fused: bool, steps: int, **numerics):
     d["numerics"].update(numerics)
     sb, _ = build_flume(case_from_dict(d))
     sim = sb.build()
-    own = sim.fused
-    sim.fused = fused
+    own = sim.fused, sim.serial_rebuild
+    sim.fused = sim.serial_rebuild = fused
     launches = []
     kernel = sim._steps_kernel
     sim._steps_kernel = lambda *a: launches.append(a[2]) or kernel(*a)
@@ -27,7 +29,7 @@ def _run(fused: bool, steps: int, **numerics):
                 len(launches))
     finally:
         del sim._steps_kernel
-        sim.fused = own
+        sim.fused, sim.serial_rebuild = own
         sim.release()
 
 

@@ -87,3 +87,20 @@ def fused_steps() -> bool:
     if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
         return False
     return _state["arch"] in ("x64", "arm64") and _state["threads"] == 1
+
+
+SERIAL_REBUILD_MAX_BODIES = 16000
+
+
+def serial_rebuild(n_bodies: int) -> bool:
+    """Run the list rebuild as one serial task (Simulation._rebuild_serial_kernel)?
+    On a CPU with one thread always (the same lists, without the thread
+    pool and the atomics' locked instructions), and with more threads up to
+    SERIAL_REBUILD_MAX_BODIES bodies: each of the rebuild's eight parallel
+    loops pays a wake-up of the other cores (about 0.1 ms each on the
+    2-vCPU VM of docs/performance.md), so on two threads the serial build
+    was faster at 4,000 bodies (1.15 against 2.0 ms) and as fast at 16,000
+    (4.4 against 4.3 ms). Never on a GPU."""
+    if _state["arch"] not in ("x64", "arm64"):
+        return False
+    return _state["threads"] == 1 or n_bodies <= SERIAL_REBUILD_MAX_BODIES

@@ -23,7 +23,7 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from ..runtime import fused_steps
+from ..runtime import fused_steps, serial_rebuild
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -161,6 +161,7 @@ class Simulation:
         self.plane_lists = bool(0 < self.n_planes <= 31)
         self.chunk = int(num.load_chunk)
         self.fused = fused_steps()                     # several steps per launch (serial CPU)
+        self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -579,9 +580,9 @@ class Simulation:
 
     @ti.kernel
     def _rebuild_serial_kernel(self) -> ti.i32:
-        """_rebuild_kernel as one serial task (one CPU thread: runtime.fused_steps):
+        """_rebuild_kernel as one serial task (on a CPU: runtime.serial_rebuild):
         the same loops in the same order, so the same lists, without the
-        atomics' locked instructions."""
+        thread pool's wake-ups and the atomics' locked instructions."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             self._rebuild_stages()
@@ -603,7 +604,7 @@ class Simulation:
 
     # ---------------------------------------------------------------- stepping
     def _rebuild(self):
-        over = self._rebuild_serial_kernel() if self.fused else self._rebuild_kernel()
+        over = self._rebuild_serial_kernel() if self.serial_rebuild else self._rebuild_kernel()
         self.rebuild_count += 1
         if not over:
             return
