@@ -282,9 +282,17 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     from ticeboom.jamtheory import analyze_run
     s, d = short_runs["rough"]
     j = analyze_run(d, tmp_path)
-    assert 0 < j.K1 < 2 and 0 < j.mu < 2
+    # mu is the wall friction the drag profile implies: positive where the
+    # walls carry load, zero within its noise where the cover came to rest
+    # clear of them (one in twelve runs of this flume with water speeds
+    # x (1 + k 1e-9), session 12: the walls took -0.004 N of 1.80 N and the
+    # fit gave mu = -0.13; the other eleven 0.2-0.97 N and mu 0.08-0.48)
+    assert 0 < j.K1 < 2 and -0.5 < j.mu < 2
+    if s["wall_force_N"] > 0.1 * (s["boom_force_N"] + s["wall_force_N"]):
+        assert j.mu > 0
     assert j.mu1 == pytest.approx(j.K1 * j.mu, rel=1e-12)
-    assert j.x_max_star == pytest.approx(np.log(10) / (2 * j.mu1))
+    # the length beyond which the load grows less than 10 %: none without wall friction
+    assert j.x_max_star == (pytest.approx(np.log(10) / (2 * j.mu1)) if j.mu1 > 0 else float("inf"))
     # at rest the integrated drag minus wall shear at the head is the boom's load
     end = j.fig8_f_star[-1] * j.tau_Pa * j.width_m ** 2
     assert end == pytest.approx(s["boom_force_N"], rel=0.15)

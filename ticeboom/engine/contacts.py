@@ -209,9 +209,10 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
 
 
 @ti.func
-def body_contacts(s: ti.template(), i, rec, parity):
+def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
     """All forces on body i for this step except gravity (stage 1): contacts,
-    then water."""
+    then water. With scatter (one serial task only), each pair's force and
+    moments are also added to both bodies' accumulators (motion.gather_forces)."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
@@ -256,6 +257,11 @@ def body_contacts(s: ti.template(), i, rec, parity):
         s.pair_force[i, k] = f
         s.pair_arm_a[i, k] = cp - xi
         s.pair_arm_b[i, k] = cp - xj
+        if ti.static(scatter):
+            s.body_f_pair[i] += f
+            s.body_t_pair[i] += (cp - xi).cross(f)
+            s.body_f_pair[j] -= f
+            s.body_t_pair[j] -= (cp - xj).cross(f)
         s.pair_delta[i, k] = delta
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt

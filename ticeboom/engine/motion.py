@@ -55,22 +55,36 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
 
 
 @ti.func
-def gather_forces(s: ti.template(), i):
-    """Total force and moment (world) on body i in a fixed order: static
-    contacts, own pairs (by j), reverse pairs (by owner), gravity."""
-    f = s.body_f_static[i] + s.body_mass[i] * s.gravity[None]
-    t = s.body_t_static[i]
-    for k in range(s.pair_count[i]):
-        fk = s.pair_force[i, k]
-        f += fk
-        t += s.pair_arm_a[i, k].cross(fk)
-    for r in range(s.rev_count[i]):
-        ref = s.rev_ref[i, r]
-        o = ref // s.max_pairs
-        k = ref - o * s.max_pairs
-        fk = s.pair_force[o, k]
-        f -= fk
-        t -= s.pair_arm_b[o, k].cross(fk)
+def gather_forces(s: ti.template(), i, scatter: ti.template()):
+    """Total force and moment (world) on body i in a fixed order: reverse
+    pairs (by owner: all owners are below i), own pairs (by j), static
+    contacts, gravity. With scatter (the serial fused step), stage 1 has
+    already added the pairs in that very order (contacts.body_contacts:
+    body by body, each owner's share to its partner), so only the rest is
+    added here and the sums are the same to the bit; the accumulators are
+    emptied for the next step."""
+    f = ti.math.vec3(0.0)
+    t = ti.math.vec3(0.0)
+    if ti.static(scatter):
+        f = s.body_f_pair[i]
+        t = s.body_t_pair[i]
+        s.body_f_pair[i] = ti.math.vec3(0.0)
+        s.body_t_pair[i] = ti.math.vec3(0.0)
+    else:
+        for r in range(s.rev_count[i]):
+            ref = s.rev_ref[i, r]
+            o = ref // s.max_pairs
+            k = ref - o * s.max_pairs
+            fk = s.pair_force[o, k]
+            f -= fk
+            t -= s.pair_arm_b[o, k].cross(fk)
+        for k in range(s.pair_count[i]):
+            fk = s.pair_force[i, k]
+            f += fk
+            t += s.pair_arm_a[i, k].cross(fk)
+    f += s.body_f_static[i]
+    t += s.body_t_static[i]
+    f += s.body_mass[i] * s.gravity[None]
     return f, t
 
 
@@ -94,11 +108,11 @@ def rim_chord(s: ti.template(), i, q0):
 
 
 @ti.func
-def move_body(s: ti.template(), i):
+def move_body(s: ti.template(), i, scatter: ti.template()):
     """Stage 2: integrate body i; flag a list rebuild or an instability."""
     dt = s.dt[None]
     kick = s.kick[None]
-    f, t = gather_forces(s, i)
+    f, t = gather_forces(s, i, scatter)
     a = f / s.body_mass[i]
     v = s.body_v[i] + kick * dt * a
     s.body_a[i] = a

@@ -269,6 +269,9 @@ class Simulation:
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
+        # pair forces and moments summed by stage 1 of the serial fused step
+        # (motion.gather_forces, scatter); empty between steps
+        self.body_f_pair, self.body_t_pair = V3(n), V3(n)
         self.body_f_drag = V3(n)
         self.body_e_damp = ti.field(f64, shape=n)
         self.body_e_slip = ti.field(f64, shape=n)
@@ -449,7 +452,8 @@ class Simulation:
     _WARM_FIELDS = ("pair_warm", "old_warm")
     # absent from checkpoints of session 11 and before: every plane is checked until the next build
     _PLANE_FIELDS = ("body_planes",)
-    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build")
+    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
+                         "body_f_pair", "body_t_pair")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -460,15 +464,16 @@ class Simulation:
 
     # ---------------------------------------------------------------- kernels
     @ti.func
-    def _stages_1_2(self, rec, parity):
+    def _stages_1_2(self, rec, parity, scatter: ti.template()):
         """Stages 1 and 2 of one step: two loops over the bodies, parallel
-        where called at a kernel's top level, serial inside a serial loop."""
+        where called at a kernel's top level, serial inside a serial loop
+        (there, scatter: pair forces summed as stage 1 goes, not gathered)."""
         for i in range(self.n):
             if self.body_active[i] == 1:
-                contacts.body_contacts(self, i, rec, parity)   # stage 1: contacts, tethers, water
+                contacts.body_contacts(self, i, rec, parity, scatter)   # stage 1: contacts, tethers, water
         for i in range(self.n):
             if self.body_active[i] == 1:
-                motion.move_body(self, i)                 # stage 2: integrate
+                motion.move_body(self, i, scatter)                 # stage 2: integrate
 
     @ti.func
     def _stage_3(self, rec, parity):
@@ -484,7 +489,7 @@ class Simulation:
     @ti.kernel
     def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
         self.status[None] = 0
-        self._stages_1_2(rec, parity)
+        self._stages_1_2(rec, parity, False)
         ti.loop_config(serialize=True)
         for _ in range(1):                                # one serial task: its inner loops stay serial
             self._stage_3(rec, parity)
@@ -507,7 +512,7 @@ class Simulation:
                 rec = -1                                  # no load rows (advance(loads=False))
                 if rec0 >= 0:
                     rec = rec0 + done
-                self._stages_1_2(rec, parity)
+                self._stages_1_2(rec, parity, True)
                 self._stage_3(rec, parity)
                 st = self.status[None]
                 done += 1
