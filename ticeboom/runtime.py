@@ -78,15 +78,25 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
     return got
 
 
-def fused_steps() -> bool:
-    """Run several steps per kernel launch (Simulation.advance)? Yes on a CPU
-    backend with one thread, where a serial kernel loses nothing and saves
-    the per-step launch and status read (about 0.1 ms a step); never on a
-    GPU or with several threads, whose parallel loops it would serialise.
-    TICEBOOM_FUSED_STEPS=0 turns it off (one launch per step)."""
+FUSED_MAX_BODIES = 2000
+
+
+def fused_steps(n_bodies: int = 0) -> bool:
+    """Run several steps per kernel launch, as one serial task
+    (Simulation.advance)? On a CPU backend with one thread, where a serial
+    kernel loses nothing and saves the per-step launch and status read and
+    lets stage 1 sum the pair forces as it goes; and with more threads for
+    scenes of up to FUSED_MAX_BODIES bodies, whose parallel loops are too
+    short to pay for waking the other cores (on the 2-vCPU VM of
+    docs/performance.md, 1,000 spheres took 0.25 ms a step this way against
+    0.73 ms on two threads, 1,000 disks 0.88 against 1.30 ms; at 4,000 two
+    threads were ahead). Never on a GPU. TICEBOOM_FUSED_STEPS=0 turns it
+    off (one launch per step)."""
     if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
         return False
-    return _state["arch"] in ("x64", "arm64") and _state["threads"] == 1
+    if _state["arch"] not in ("x64", "arm64"):
+        return False
+    return _state["threads"] == 1 or 0 < n_bodies <= FUSED_MAX_BODIES
 
 
 SERIAL_REBUILD_MAX_BODIES = 16000

@@ -160,7 +160,7 @@ class Simulation:
         # (neighbours.build_lists); with more planes than bits, every plane is checked
         self.plane_lists = bool(0 < self.n_planes <= 31)
         self.chunk = int(num.load_chunk)
-        self.fused = fused_steps()                     # several steps per launch (serial CPU)
+        self.fused = fused_steps(self.n)               # several steps per launch (serial CPU)
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
         w = scene.water
         self.has_water = w is not None
@@ -497,8 +497,8 @@ class Simulation:
 
     @ti.kernel
     def _steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
-        """Up to nmax steps of _step_kernel in one serial launch (one CPU
-        thread: runtime.fused_steps), stopping after the first step whose
+        """Up to nmax steps of _step_kernel in one serial launch (on a CPU
+        with one thread, or a small scene: runtime.fused_steps), stopping after the first step whose
         status is not 0 (a list rebuild is due, or an instability). The same
         stages in the same order, so the same numbers bit for bit. Returns
         8 x steps done + that step's status."""
