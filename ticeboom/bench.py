@@ -116,7 +116,7 @@ def _classify(records) -> dict:
         if m:
             k = int(m.group(1))
             out["contacts" if k == c_task else "motion" if k == m_task else "step_other"] += t
-        elif name.startswith("_rebuild_kernel"):
+        elif name.startswith(("_rebuild_kernel", "_rebuild_serial_kernel")):
             out["rebuild"] += t
         elif name.startswith("_clear_loads"):
             out["loads"] += t
