@@ -7,6 +7,7 @@ import pytest
 
 from test_flume import short_flume
 from ticeboom import InstabilityError
+from ticeboom.engine.solver import Simulation
 from ticeboom.flume import build_flume
 from ticeboom.scenefile import case_from_dict
 
@@ -55,3 +56,20 @@ def test_fused_steps_stop_at_the_step_that_blows_up():
             _run(fused, 3000, dt=0.06, check_dt=False)
         msgs.append(str(e.value))
     assert msgs[0] == msgs[1] and "step " in msgs[0]
+
+
+@pytest.mark.xdist_group("short_flumes")
+def test_loads_summed_after_the_loops_equal_the_atomic_sums():
+    # On a CPU the static loads are summed in the serial stage 3 from the
+    # contact slots (contacts.static_loads); on a GPU with atomics in stage 1
+    # (runtime.serial_loads). Both are integer sums: the same rows.
+    rows = []
+    for serial in (True, False):
+        d = short_flume("rough")
+        sb, _ = build_flume(case_from_dict(d))
+        sim = Simulation(sb.freeze())      # a fresh one, not from the pool: its kernels are compiled below
+        sim.serial_loads = serial          # before the step kernel compiles; not released (its kernels differ)
+        sim.set_water(cd=0.05, vw=0.4)
+        rows.append(sim.advance(800))
+    assert np.abs(rows[0][:, :, :3]).max() > 0.1             # walls, boom and bed loaded
+    assert np.array_equal(rows[0], rows[1])

@@ -114,3 +114,12 @@ def serial_rebuild(n_bodies: int) -> bool:
     if _state["arch"] not in ("x64", "arm64"):
         return False
     return _state["threads"] == 1 or n_bodies <= SERIAL_REBUILD_MAX_BODIES
+
+
+def serial_loads() -> bool:
+    """Sum the static bodies' loads in the serial stage 3 (contacts.static_loads)
+    rather than with integer atomics in stage 1? On a CPU, where every body on
+    the bed adding to one shared row made the threads wait on each other's
+    cache line; not on a GPU, whose atomics are native and whose serial stage
+    is one thread. Both give the same integers."""
+    return _state["arch"] in ("x64", "arm64")

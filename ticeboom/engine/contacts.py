@@ -5,10 +5,11 @@ Body i evaluates the pairs (i, j > i) of its half list and stores, per slot,
 the force on i, both lever arms, the overlap and the tangential history.
 Its contacts with static segments and planes are summed into
 body_f_static / body_t_static and kept per slot; their reactions are summed
-into the static bodies' loads after the parallel loops (static_loads, in
-the serial stage 3), in integer fixed point, so loads are exact sums
-independent of thread order and no thread waits on another's cache line (a
-bed under a thousand bodies was one shared row). Dissipated energies are
+into the static bodies' loads in integer fixed point, so loads are exact
+sums independent of thread order: on a CPU after the parallel loops
+(static_loads, in the serial stage 3), so that no thread waits on another's
+cache line (a bed under a thousand bodies was one shared row); on a GPU
+with atomics as each contact is evaluated (runtime.serial_loads). Dissipated energies are
 accumulated per body.
 """
 import taichi as ti
@@ -299,6 +300,9 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
             if touching == 1:
                 fs += f
                 ts += (cp - xi).cross(f)
+                if ti.static(not s.serial_loads):       # a GPU: native atomics (else static_loads)
+                    if rec >= 0:
+                        record_load(s, rec, s.n_planes + g, -f, (cp - 0.5 * (a0 + a1)).cross(-f))
             e_damp += p_damp * dt
             e_slip += slip
     listed = -1                           # every plane, unless the build listed them
@@ -348,6 +352,9 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
             else:
                 fs += f
                 ts += (cp - xi).cross(f)
+                if ti.static(not s.serial_loads):
+                    if rec >= 0:
+                        record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
             if near == 1 or s.plane_delta[i, p] != 0.0 or slip != 0.0:
                 # a far plane's slot that is already empty is not rewritten
                 # (its contact point is read only where the overlap is > 0)

@@ -23,7 +23,7 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from ..runtime import fused_steps, serial_rebuild
+from ..runtime import fused_steps, serial_loads, serial_rebuild
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -162,6 +162,7 @@ class Simulation:
         self.chunk = int(num.load_chunk)
         self.fused = fused_steps(self.n)               # several steps per launch (serial CPU)
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
+        self.serial_loads = serial_loads()             # static loads summed in stage 3 (CPU), else atomics
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -480,8 +481,9 @@ class Simulation:
         """Stage 3, serial: the static bodies' loads (row rec; none if rec < 0),
         Eq. 4's section sums for the next step, and the count of steps since
         the last list build."""
-        if rec >= 0:
-            contacts.static_loads(self, rec)
+        if ti.static(self.serial_loads):
+            if rec >= 0:
+                contacts.static_loads(self, rec)
         if ti.static(self.has_water):
             water.section_sums(self, parity)
         self.since_build[None] += 1
