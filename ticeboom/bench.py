@@ -461,7 +461,6 @@ if __name__ == "__main__":
         sys.exit(0)
     if sys.argv[1] == "profile-run":
         # python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set K=V ...]
-        from .run import parse_overrides
         argv = sys.argv[2:]
         sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
         pos = [a for i, a in enumerate(argv) if a != "--set" and (i == 0 or argv[i - 1] != "--set")]

@@ -304,7 +304,7 @@ class FlumeRun:
         """Run to a stopping rule; returns the summary (also DIR/summary.json)."""
         if self.mode == "done":
             return json.loads((self.out / "summary.json").read_text())
-        c, sim, st = self.case, self.sim, self.st
+        c, sim = self.case, self.sim
         if self.mode == "new":
             sim.set_water(cd=c.water.cd1, vw=0.0)
         self.t_sim0, self.t_start = sim.time, time.perf_counter()
