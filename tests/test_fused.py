@@ -60,14 +60,16 @@ def test_fused_steps_stop_at_the_step_that_blows_up():
 
 @pytest.mark.xdist_group("short_flumes")
 def test_loads_summed_after_the_loops_equal_the_atomic_sums():
-    # On a CPU the static loads are summed in the serial stage 3 from the
-    # contact slots (contacts.static_loads); on a GPU with atomics in stage 1
-    # (runtime.serial_loads). Both are integer sums: the same rows.
+    # A parallel CPU step sums the static loads in the serial stage 3 from
+    # the contact slots (contacts.static_loads); a GPU with atomics in stage 1
+    # (runtime.serial_loads). Both are integer sums: the same rows. (The fused
+    # step records them as it goes: test_fused_steps_give_the_run_...)
     rows = []
     for serial in (True, False):
         d = short_flume("rough")
         sb, _ = build_flume(case_from_dict(d))
         sim = Simulation(sb.freeze())      # a fresh one, not from the pool: its kernels are compiled below
+        sim.fused = False                  # one launch per step: the parallel step's loads
         sim.serial_loads = serial          # before the step kernel compiles; not released (its kernels differ)
         sim.set_water(cd=0.05, vw=0.4)
         rows.append(sim.advance(800))

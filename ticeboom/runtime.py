@@ -81,7 +81,7 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
 FUSED_MAX_BODIES = 2000
 
 
-def fused_steps(n_bodies: int = 0) -> bool:
+def fused_steps(n_bodies: int) -> bool:
     """Run several steps per kernel launch, as one serial task
     (Simulation.advance)? On a CPU backend with one thread, where a serial
     kernel loses nothing and saves the per-step launch and status read and
@@ -117,9 +117,11 @@ def serial_rebuild(n_bodies: int) -> bool:
 
 
 def serial_loads() -> bool:
-    """Sum the static bodies' loads in the serial stage 3 (contacts.static_loads)
-    rather than with integer atomics in stage 1? On a CPU, where every body on
-    the bed adding to one shared row made the threads wait on each other's
-    cache line; not on a GPU, whose atomics are native and whose serial stage
-    is one thread. Both give the same integers."""
+    """Sum the static bodies' loads of a parallel step in the serial stage 3
+    (contacts.static_loads) rather than with integer atomics in stage 1? On a
+    CPU, where every body on the bed adding to one shared row made the
+    threads wait on each other's cache line; not on a GPU, whose atomics are
+    native and whose serial stage is one thread. (The fused serial step
+    records them as it goes, contacts.loads_inline.) Both give the same
+    integers."""
     return _state["arch"] in ("x64", "arm64")

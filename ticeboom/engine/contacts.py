@@ -6,11 +6,12 @@ the force on i, both lever arms, the overlap and the tangential history.
 Its contacts with static segments and planes are summed into
 body_f_static / body_t_static and kept per slot; their reactions are summed
 into the static bodies' loads in integer fixed point, so loads are exact
-sums independent of thread order: on a CPU after the parallel loops
-(static_loads, in the serial stage 3), so that no thread waits on another's
-cache line (a bed under a thousand bodies was one shared row); on a GPU
-with atomics as each contact is evaluated (runtime.serial_loads). Dissipated energies are
-accumulated per body.
+sums independent of thread order: as each contact is evaluated where stage 1
+is one serial task (the fused step) or on a GPU (native atomics), and
+after the parallel loops of a multi-threaded CPU step (static_loads, in the
+serial stage 3), so that no thread waits on another's cache line (a bed
+under a thousand bodies was one shared row; runtime.serial_loads).
+Dissipated energies are accumulated per body.
 """
 import taichi as ti
 
@@ -43,6 +44,23 @@ def record_load(s: ti.template(), rec, g, f, moment):
 
 
 @ti.func
+def listed_planes(s: ti.template(), i) -> ti.i32:
+    """Bit mask of the planes stage 1 looks at for body i: those within reach
+    at the last build (neighbours.planes_within_reach), or all."""
+    listed = -1
+    if ti.static(s.plane_lists):
+        listed = s.body_planes[i]
+    return listed
+
+
+def loads_inline(s, scatter: bool) -> bool:
+    """Compile time (inside ti.static): are static loads recorded as stage 1
+    evaluates each contact? Where stage 1 is one serial task (scatter) or
+    off a CPU; else static_loads sums them in stage 3."""
+    return bool(scatter or not s.serial_loads)
+
+
+@ti.func
 def static_loads(s: ti.template(), rec):
     """The loads of this step on the planes and static segments (row rec):
     the reactions of the touching slots stage 1 kept, body by body. One
@@ -57,9 +75,7 @@ def static_loads(s: ti.template(), rec):
                         mid = 0.5 * (s.seg_a[g] + s.seg_b[g])
                         record_load(s, rec, s.n_planes + g, -f, (s.spair_cp[i, k] - mid).cross(-f))
             if ti.static(s.n_planes > 0):
-                listed = -1
-                if ti.static(s.plane_lists):
-                    listed = s.body_planes[i]
+                listed = listed_planes(s, i)
                 for p in range(s.n_planes):
                     if (listed >> p) & 1 == 1 and s.plane_delta[i, p] > 0.0:
                         f = s.plane_force[i, p]
@@ -300,14 +316,12 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
             if touching == 1:
                 fs += f
                 ts += (cp - xi).cross(f)
-                if ti.static(not s.serial_loads):       # a GPU: native atomics (else static_loads)
+                if ti.static(loads_inline(s, scatter)):
                     if rec >= 0:
                         record_load(s, rec, s.n_planes + g, -f, (cp - 0.5 * (a0 + a1)).cross(-f))
             e_damp += p_damp * dt
             e_slip += slip
-    listed = -1                           # every plane, unless the build listed them
-    if ti.static(s.plane_lists):
-        listed = s.body_planes[i]
+    listed = listed_planes(s, i)
     if ti.static(s.n_planes > 0):
         for p in range(s.n_planes):
             if (listed >> p) & 1 == 0:
@@ -352,7 +366,7 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
             else:
                 fs += f
                 ts += (cp - xi).cross(f)
-                if ti.static(not s.serial_loads):
+                if ti.static(loads_inline(s, scatter)):
                     if rec >= 0:
                         record_load(s, rec, p, -f, (cp - s.plane_point[p]).cross(-f))
             if near == 1 or s.plane_delta[i, p] != 0.0 or slip != 0.0:

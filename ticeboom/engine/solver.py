@@ -162,7 +162,7 @@ class Simulation:
         self.chunk = int(num.load_chunk)
         self.fused = fused_steps(self.n)               # several steps per launch (serial CPU)
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
-        self.serial_loads = serial_loads()             # static loads summed in stage 3 (CPU), else atomics
+        self.serial_loads = serial_loads()             # parallel CPU steps: static loads summed in stage 3
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -477,11 +477,11 @@ class Simulation:
                 motion.move_body(self, i, scatter)                 # stage 2: integrate
 
     @ti.func
-    def _stage_3(self, rec, parity):
-        """Stage 3, serial: the static bodies' loads (row rec; none if rec < 0),
-        Eq. 4's section sums for the next step, and the count of steps since
-        the last list build."""
-        if ti.static(self.serial_loads):
+    def _stage_3(self, rec, parity, scatter: ti.template()):
+        """Stage 3, serial: the static bodies' loads where stage 1 did not
+        record them (row rec; none if rec < 0), Eq. 4's section sums for the
+        next step, and the count of steps since the last list build."""
+        if ti.static(not contacts.loads_inline(self, scatter)):
             if rec >= 0:
                 contacts.static_loads(self, rec)
         if ti.static(self.has_water):
@@ -494,7 +494,7 @@ class Simulation:
         self._stages_1_2(rec, parity, False)
         ti.loop_config(serialize=True)
         for _ in range(1):                                # one serial task: its inner loops stay serial
-            self._stage_3(rec, parity)
+            self._stage_3(rec, parity, False)
         return self.status[None]
 
     @ti.kernel
@@ -515,7 +515,7 @@ class Simulation:
                 if rec0 >= 0:
                     rec = rec0 + done
                 self._stages_1_2(rec, parity, True)
-                self._stage_3(rec, parity)
+                self._stage_3(rec, parity, True)
                 st = self.status[None]
                 done += 1
             self.fused_out[None] = 8 * done + st
