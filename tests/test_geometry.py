@@ -1193,7 +1193,10 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
     handed = (new[:, 6] != warm) & (new[:, 6] != 0.0)
     assert handed.sum() > 0.2 * n
     d = np.angle(np.exp(1j * (new[handed, 6] - ref[handed, 6])))
-    close = (ref[handed, 7] == 1) & (g_ref[handed] > 1e-12)
+    # a unique minimiser: not intersecting cores, and not parallel faces
+    # (a region is closest, and a warm start may be certified anywhere in it)
+    parallel = np.linalg.norm(np.cross(na, nb), axis=1) < 1e-6
+    close = (ref[handed, 7] == 1) & (g_ref[handed] > 1e-12) & ~parallel[handed]
     assert np.abs(d[close]).max() < 1e-6
     if start != "random":                    # the warm path decides many poses the closed forms leave
         assert np.mean(new[:, 7] == 1) > 0.5             # measured: 0.65 (own, near)

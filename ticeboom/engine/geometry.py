@@ -51,6 +51,8 @@ FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair
 WARM_NONE = 0.0
 WARM_OFFSET = 8.0
 WARM_ITERS = 8       # Newton steps from a warm start before the full search takes over
+WARM_STEP_TOL = 1e-7   # rad: a warm Newton step this small ends the search (rim_warm)
+SMALL_TURN = 1e-2    # rad: a smaller change of a rim angle turns its cos, sin by polynomials (turn_to)
 
 
 @ti.func
@@ -148,14 +150,36 @@ def _refine_rim_illinois(c, u, v, R, lo, hi, dlo, dhi, cb, nb, Rb):
 
 
 @ti.func
-def _rim_eval2(c, u, v, R, th, cb, nb, Rb):
-    """As _rim_eval, plus the second derivative of g = |p - P_B(p)|^2:
+def turn_to(th, ct, st, t):
+    """cos t and sin t from ct = cos th, st = sin th. Where the turn h = t - th
+    is below SMALL_TURN, as the rotation of (ct, st) by h with cos h and sin h
+    from their Taylor polynomials (truncation below h^8/8! and h^7/7!, 2e-18
+    of sin h at most: under an ulp), which costs a few multiplications where
+    the library's cos and sin cost far more; a Newton iteration on a rim
+    turns by less than that from its second step on. Else cos t, sin t."""
+    h = t - th
+    c = 0.0
+    sn = 0.0
+    if ti.abs(h) < SMALL_TURN:
+        h2 = h * h
+        ch = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)))
+        sh = h * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0)))
+        c = ct * ch - st * sh
+        sn = st * ch + ct * sh
+    else:
+        c = ti.cos(t)
+        sn = ti.sin(t)
+    return c, sn
+
+
+@ti.func
+def _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb):
+    """As _rim_eval at the angle th with ct = cos th, st = sin th, plus the
+    second derivative of g = |p - P_B(p)|^2:
     g'' = 2 (r' . p' + r . p''), r = p - P_B(p), p'' = c - p, where
     r' = p' - J p' with J the Jacobian of the projection onto B: over the face
     J = I - nb nb^T, so r' . p' = (nb . p')^2; over the rim (|t| > Rb, t the
     in-plane offset) J = (Rb/|t|) (I - nb nb^T - t^ t^T)."""
-    ct = ti.cos(th)
-    st = ti.sin(th)
     p = c + R * (ct * u + st * v)
     dp = R * (-st * u + ct * v)
     r, rp = _disk_residual(p - cb, nb, Rb, dp)
@@ -194,13 +218,18 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, th, cb, nb, Rb):
     the root is found even where Newton would not converge. Stops when the
     Newton step is below 1e-13 rad (quadratic convergence: the root is then
     known far below that) or the bracket is below 1e-13, the tolerance of
-    the former Illinois refinement: both locate the same root to 1e-13 rad."""
+    the former Illinois refinement: both locate the same root to 1e-13 rad.
+    Returns the root and its cos and sin (turned along, turn_to)."""
+    ct = ti.cos(th)
+    st = ti.sin(th)
     for it in range(RIM_ITERS):
-        g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
-        lo, hi, th, done = _newton_bracket_step(lo, hi, th, d, dd, 1e-13)
+        g, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
+        lo, hi, t, done = _newton_bracket_step(lo, hi, th, d, dd, 1e-13)
+        ct, st = turn_to(th, ct, st, t)
+        th = t
         if done == 1:
             break
-    return th
+    return th, ct, st
 
 
 @ti.func
@@ -307,8 +336,8 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
                 if ti.static(reference):
                     t_ref = _refine_rim_illinois(c, u, v, R, lo, th, d_prev, dk, cb, nb, Rb)
                 else:
-                    t_ref = _refine_rim(c, u, v, R, lo, th, d_prev, dk,
-                                        (lo * dk - th * d_prev) / (dk - d_prev), cb, nb, Rb)
+                    t_ref, cr, sr = _refine_rim(c, u, v, R, lo, th, d_prev, dk,
+                                                (lo * dk - th * d_prev) / (dk - d_prev), cb, nb, Rb)
             pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
             qr, er = point_disk(pr, cb, nb, Rb)
             gr = (pr - qr).norm_sqr()
@@ -368,8 +397,8 @@ def rim_window(c, n, R, cb, nb, Rb):
         q1, ee = point_disk(p1, cb, nb, Rb)
         d1 = 2.0 * (p1 - q1).dot(R * (-S * e1 + C * e2))
         if d0 < 0.0 and d1 > 0.0:
-            phi = _refine_rim(c, e1, e2, R, -half, half, d0, d1, 0.0, cb, nb, Rb)
-            p = c + R * (ti.cos(phi) * e1 + ti.sin(phi) * e2)
+            phi, cp, sp = _refine_rim(c, e1, e2, R, -half, half, d0, d1, 0.0, cb, nb, Rb)
+            p = c + R * (cp * e1 + sp * e2)
             q, er = point_disk(p, cb, nb, Rb)
             g = (p - q).norm_sqr()
             ball = (ti.sqrt(g) + Rb) * (1.0 + 1e-12)
@@ -392,8 +421,9 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
     A's closest point at this pair's last evaluation, in
     perpendicular_basis(n)): Newton on dg/dtheta from th0 (at most
     WARM_ITERS steps, none larger than h/2, none where g'' <= 0), and the
-    result is kept only if it converged (a step below 1e-13 rad, as
-    _refine_rim stops) and is a fixed point of the two projections
+    result is kept only if it converged (a step below WARM_STEP_TOL: the
+    error left is of the order of its square, 1e-14 rad, far below the
+    1e-9 m of SPEC's narrow phase) and is a fixed point of the two projections
     (is_fixed_point): then it is the closest pair of the two disks, whatever
     the full searches would do, so no bracket is needed. Where the floes
     have moved little since, this holds for the rim-to-rim minima that
@@ -407,19 +437,23 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
     u, v = perpendicular_basis(n)
     half = math.pi / RIM_SAMPLES
     conv = 0
+    ct = ti.cos(th)
+    st = ti.sin(th)
     for it in range(WARM_ITERS):
-        g, d, dd = _rim_eval2(c, u, v, R, th, cb, nb, Rb)
+        g, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
         if not dd > 0.0:
             break
         step = -d / dd
         if ti.abs(step) > half:
             break
-        th += step
-        if ti.abs(step) < 1e-13:
+        t = th + step
+        ct, st = turn_to(th, ct, st, t)
+        th = t
+        if ti.abs(step) < WARM_STEP_TOL:
             conv = 1
             break
     if conv == 1:
-        p = c + R * (ti.cos(th) * u + ti.sin(th) * v)
+        p = c + R * (ct * u + st * v)
         q, e = point_disk(p, cb, nb, Rb)
         if is_fixed_point(p, q, c, n, R):
             ok = 1
@@ -530,12 +564,17 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
     - the refinement of a bracketed minimum is safeguarded Newton
       (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad;
     - with a warm start (warm = WARM_OFFSET + the rim angle of A's closest
-      point at the pair's last evaluation, kept per pair slot), the rims are
-      first searched near it (rim_warm), kept only where the fixed-point
-      certificate proves the result the closest pair.
-    Returns the above and the warm start for the next evaluation (that of
+      point at the pair's last evaluation, kept per pair slot), A's rim is
+      searched near it first (rim_warm), before the closed forms: where the
+      fixed-point certificate proves the result the closest pair, nothing
+      else is evaluated (no closed form can give less). Two stacked floes
+      whose lens corner is closest (62 % of the touching pairs of the bench's
+      disk pack, which neither closed form decides) thus cost one short
+      Newton search a step; a pair a closed form decided hands on no warm
+      start, so the next step tries the closed forms first.
+    Returns the above and the warm start for the next evaluation: that of
     the closest point when it is on A's rim and came from a rim search,
-    else the one given)."""
+    WARM_NONE when a closed form decided, else the one given."""
     pa = ca
     pb = cb
     warm_out = warm
@@ -543,36 +582,44 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
         pa = ca
         pb = cb
     else:
-        va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
-        vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+        okw = 0
+        va = 0
+        vb = 0
+        a1 = ca
+        b1 = cb
+        a2 = ca
+        b2 = cb
+        ga = 1e300
+        gb = 1e300
+        if warm != WARM_NONE:
+            okw, a1, b1, ga, th = rim_warm(ca, na, Ra, cb, nb, Rb, warm - WARM_OFFSET)
+            if okw == 1:            # certified: the closest pair of the two disks (gb stays 1e300)
+                if th > math.pi:            # the arc may cross +-pi
+                    th -= 2.0 * math.pi
+                elif th < -math.pi:
+                    th += 2.0 * math.pi
+                warm_out = WARM_OFFSET + th
+        if okw == 0:
+            warm_out = WARM_NONE        # the closed forms need no warm start
+            va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
+            vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
-        if va == 0 and vb == 0:
-            okw = 0
-            if warm != WARM_NONE:
-                okw, a1, b1, ga, th = rim_warm(ca, na, Ra, cb, nb, Rb, warm - WARM_OFFSET)
-                if okw == 1:
-                    gb = 1e300      # certified: the closest pair of the two disks
-                    if th > math.pi:            # the arc may cross +-pi
-                        th -= 2.0 * math.pi
-                    elif th < -math.pi:
-                        th += 2.0 * math.pi
-                    warm_out = WARM_OFFSET + th
-            if okw == 0:
-                oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
-                if oka == 0:
-                    a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
-                if is_fixed_point(a1, b1, ca, na, Ra):
-                    gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
-                else:
-                    okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
-                    if okb == 0:
-                        b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
-                warm_out = WARM_NONE
-                pw = a1
-                if ga > gb:
-                    pw = a2
-                if on_rim(pw, ca, Ra):
-                    warm_out = WARM_OFFSET + rim_angle(pw, ca, na)
+        if okw == 0 and va == 0 and vb == 0:
+            oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
+            if oka == 0:
+                a1, b1, ga = rim_scan(ca, na, Ra, cb, nb, Rb, False)
+            if is_fixed_point(a1, b1, ca, na, Ra):
+                gb = 1e300          # (a1, b1) is the minimum over both disks: B's rim is not searched
+            else:
+                okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
+                if okb == 0:
+                    b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
+            warm_out = WARM_NONE
+            pw = a1
+            if ga > gb:
+                pw = a2
+            if on_rim(pw, ca, Ra):
+                warm_out = WARM_OFFSET + rim_angle(pw, ca, na)
         if ga <= gb:
             pa = a1
             pb = b1
