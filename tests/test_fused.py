@@ -75,3 +75,67 @@ def test_loads_summed_after_the_loops_equal_the_atomic_sums():
         rows.append(sim.advance(800))
     assert np.abs(rows[0][:, :, :3]).max() > 0.1             # walls, boom and bed loaded
     assert np.array_equal(rows[0], rows[1])
+
+
+_TEAM_SCRIPT = r"""
+import json, sys
+import numpy as np
+import ticeboom
+ticeboom.init("cpu", threads=2)
+from ticeboom import InstabilityError
+from ticeboom.flume import build_flume
+from ticeboom.scenefile import case_from_dict
+d = json.loads(sys.argv[1])
+sb, _ = build_flume(case_from_dict(d))
+sim = sb.build()
+launches = []
+kernel = sim._team_steps_kernel
+sim._team_steps_kernel = lambda *a: launches.append(a[2]) or kernel(*a)
+sim.set_water(cd=0.05, vw=0.4)
+try:
+    loads = sim.advance(int(sys.argv[2]))
+except InstabilityError as e:
+    np.savez(sys.argv[3], message=str(e), team=sim.team)
+    sys.exit(0)
+arrays, host = sim.full_state()
+np.savez(sys.argv[3], loads=loads, team=sim.team, launches=len(launches), energy=json.dumps(sim.energy().__dict__),
+         host=json.dumps(host, default=float), **{"a_" + k: v for k, v in arrays.items()})
+"""
+
+
+def _team_run(tmp_path, mode: str, steps: int, **numerics):
+    """The short rough flume on two Taichi threads in a subprocess, with the
+    team step (TICEBOOM_TEAM=always) or one launch per step (0)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    d = short_flume("rough")
+    d["numerics"].update(numerics)
+    out = tmp_path / f"team_{mode}_{len(numerics)}.npz"
+    env = dict(os.environ, TICEBOOM_TEAM=mode)
+    subprocess.run([sys.executable, "-c", _TEAM_SCRIPT, json.dumps(d), str(steps), str(out)],
+                   env=env, check=True, timeout=600)
+    return dict(np.load(out))
+
+
+@pytest.mark.xdist_group("short_flumes")
+def test_team_steps_give_the_run_of_one_launch_per_step(tmp_path):
+    # Two threads meeting at spin barriers, many steps per launch
+    # (runtime.team_steps), against Taichi's parallel loops launched once a
+    # step: the same run bit for bit, loads included.
+    team = _team_run(tmp_path, "always", 1200)
+    one = _team_run(tmp_path, "0", 1200)
+    assert int(team["team"]) == 2 and int(one["team"]) == 0
+    assert 0 < int(team["launches"]) < 1200 / 5 and int(one["launches"]) == 0
+    assert np.abs(team["loads"]).max() > 0 and np.array_equal(team["loads"], one["loads"])
+    for k in team:
+        if k.startswith("a_") and not k.startswith("a_team_") and k != "a_fused_out":
+            assert np.array_equal(team[k], one[k]), k
+    assert team["host"] == one["host"] and team["energy"] == one["energy"]
+
+
+@pytest.mark.xdist_group("short_flumes")
+def test_team_steps_stop_at_the_step_that_blows_up(tmp_path):
+    msgs = [str(_team_run(tmp_path, mode, 3000, dt=0.06, check_dt=False)["message"]) for mode in ("always", "0")]
+    assert msgs[0] == msgs[1] and "step " in msgs[0]

@@ -78,25 +78,62 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
     return got
 
 
-FUSED_MAX_BODIES = 2000
+TEAM_BLOCK = 512       # items per team member in its launch loop (Taichi's least adaptive CPU block)
+TEAM_LINE = 8          # i64 per cache line (64 bytes): the padding of the team's barrier count
 
 
-def fused_steps(n_bodies: int) -> bool:
+def cpu_threads() -> int:
+    """The size of Taichi's CPU thread pool (cpu_max_num_threads)."""
+    return int(ti.lang.impl.current_cfg().cpu_max_num_threads)
+
+
+FUSED_MAX_BODIES = (1000, 300)     # (scenes of spheres, other scenes)
+
+
+def fused_steps(n_bodies: int, spheres_only: bool) -> bool:
     """Run several steps per kernel launch, as one serial task
     (Simulation.advance)? On a CPU backend with one thread, where a serial
     kernel loses nothing and saves the per-step launch and status read and
     lets stage 1 sum the pair forces as it goes; and with more threads for
-    scenes of up to FUSED_MAX_BODIES bodies, whose parallel loops are too
-    short to pay for waking the other cores (on the 2-vCPU VM of
-    docs/performance.md, 1,000 spheres took 0.25 ms a step this way against
-    0.73 ms on two threads, 1,000 disks 0.88 against 1.30 ms; at 4,000 two
-    threads were ahead). Never on a GPU. TICEBOOM_FUSED_STEPS=0 turns it
-    off (one launch per step)."""
+    scenes of up to FUSED_MAX_BODIES bodies (spheres, other), too small for
+    the team step (team_steps) to gain on one thread. On the 2-vCPU VM of
+    docs/performance.md, two threads in the team step took 241 against 247
+    us a step for 1,000 spheres, 153 against 78 for 400; 436 against 743
+    for 1,000 disks and 231 against 291 for 400. Never on a GPU.
+    TICEBOOM_FUSED_STEPS=0 turns it off (one launch per step)."""
     if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
         return False
     if _state["arch"] not in ("x64", "arm64"):
         return False
-    return _state["threads"] == 1 or 0 < n_bodies <= FUSED_MAX_BODIES
+    return cpu_threads() == 1 or 0 < n_bodies <= FUSED_MAX_BODIES[0 if spheres_only else 1]
+
+
+def team_steps(n_bodies: int, spheres_only: bool) -> int:
+    """Members of the team step (Simulation._team_steps_kernel), or 0.
+    On a CPU with two or more threads, no more than the cores this process
+    may use, for scenes above FUSED_MAX_BODIES (below it the serial fused
+    step is faster, fused_steps): one launch runs many steps with one long-lived task
+    per thread, and the tasks meet at spin barriers between the stages
+    instead of Taichi's thread pool waking the other cores for every
+    parallel loop (about 0.1 ms a loop on the 2-vCPU VM of
+    docs/performance.md, two loops a step). The same stages in the same
+    order as one launch per step, so the same numbers bit for bit. A member
+    spins while it waits, so more threads than free cores make it slow:
+    TICEBOOM_TEAM=0 turns it off, TICEBOOM_TEAM=always uses it at any size
+    (tests). Only on x86-64, whose locked instructions order the members'
+    loads and stores at the barriers (Simulation._team_barrier); never on a
+    GPU."""
+    mode = os.environ.get("TICEBOOM_TEAM", "1")
+    if mode == "0" or os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
+        return 0
+    if _state["arch"] != "x64":
+        return 0
+    t = cpu_threads()
+    if t < 2 or t > len(os.sched_getaffinity(0)):
+        return 0
+    if mode != "always" and fused_steps(n_bodies, spheres_only):
+        return 0
+    return t
 
 
 SERIAL_REBUILD_MAX_BODIES = 16000

@@ -11,7 +11,10 @@ is one serial task (the fused step) or on a GPU (native atomics), and
 after the parallel loops of a multi-threaded CPU step (static_loads, in the
 serial stage 3), so that no thread waits on another's cache line (a bed
 under a thousand bodies was one shared row; runtime.serial_loads).
-Dissipated energies are accumulated per body.
+Dissipated energies are accumulated per body, written as e = e + de: a
+field's `+=` is an atomic operation in a parallel loop (for a float, a
+compare-and-swap loop), and each body's entries are written by its own task
+alone.
 """
 import taichi as ti
 
@@ -275,17 +278,17 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
         s.pair_arm_a[i, k] = cp - xi
         s.pair_arm_b[i, k] = cp - xj
         if ti.static(scatter):
-            s.body_f_pair[i] += f
-            s.body_t_pair[i] += (cp - xi).cross(f)
-            s.body_f_pair[j] -= f
-            s.body_t_pair[j] -= (cp - xj).cross(f)
+            s.body_f_pair[i] = s.body_f_pair[i] + f
+            s.body_t_pair[i] = s.body_t_pair[i] + (cp - xi).cross(f)
+            s.body_f_pair[j] = s.body_f_pair[j] - f
+            s.body_t_pair[j] = s.body_t_pair[j] - (cp - xj).cross(f)
         s.pair_delta[i, k] = delta
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt
         e_slip += slip
     if ti.static(s.contact_cache):
-        s.reuse_count[i, 0] += n_fresh
-        s.reuse_count[i, 1] += n_reused
+        s.reuse_count[i, 0] = s.reuse_count[i, 0] + n_fresh
+        s.reuse_count[i, 1] = s.reuse_count[i, 1] + n_reused
     fs = vec3(0.0)
     ts = vec3(0.0)
     zero = vec3(0.0)
@@ -408,9 +411,9 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
         fs += fb + fd
         ts += tb + td
         pw = (fd.dot(vi) + td.dot(wi)) * dt                # signed work of the drag
-        s.body_e_drag[i] += pw
-        s.body_e_drag_abs[i] += ti.abs(pw)
+        s.body_e_drag[i] = s.body_e_drag[i] + pw
+        s.body_e_drag_abs[i] = s.body_e_drag_abs[i] + ti.abs(pw)
     s.body_f_static[i] = fs
     s.body_t_static[i] = ts
-    s.body_e_damp[i] += e_damp
-    s.body_e_slip[i] += e_slip
+    s.body_e_damp[i] = s.body_e_damp[i] + e_damp
+    s.body_e_slip[i] = s.body_e_slip[i] + e_slip

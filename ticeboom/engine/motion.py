@@ -117,7 +117,7 @@ def move_body(s: ti.template(), i, scatter: ti.template()):
     v = s.body_v[i] + kick * dt * a
     s.body_a[i] = a
     s.body_v[i] = v
-    s.body_x[i] += dt * v
+    s.body_x[i] = s.body_x[i] + dt * v        # not +=: that is an atomic in a parallel loop
     if ti.static(s.rotation):
         q = s.body_q[i]
         w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick, s.isotropic)

@@ -23,7 +23,7 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from ..runtime import fused_steps, serial_loads, serial_rebuild
+from ..runtime import TEAM_BLOCK, TEAM_LINE as LINE, fused_steps, serial_loads, serial_rebuild, team_steps
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -160,7 +160,8 @@ class Simulation:
         # (neighbours.build_lists); with more planes than bits, every plane is checked
         self.plane_lists = bool(0 < self.n_planes <= 31)
         self.chunk = int(num.load_chunk)
-        self.fused = fused_steps(self.n)               # several steps per launch (serial CPU)
+        self.fused = fused_steps(self.n, self.spheres_only)               # several steps per launch (serial CPU)
+        self.team = team_steps(self.n, self.spheres_only)                 # CPU threads meeting at spin barriers (0: none)
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
         self.serial_loads = serial_loads()             # parallel CPU steps: static loads summed in stage 3
         w = scene.water
@@ -223,6 +224,13 @@ class Simulation:
         self.cell_size = self.cell
         self.status = ti.field(i32, shape=())
         self.fused_out = ti.field(i32, shape=())
+        # the team step (_team_steps_kernel): the barrier count, alone on its
+        # cache line (element LINE of 2 LINE + 1: a member polling it must not
+        # take the line of data the others read), each member's first body,
+        # the step's status as the members read it, a zero no compiler can fold
+        self.team_bar = ti.field(ti.i64, shape=2 * LINE + 1)
+        self.team_split = ti.field(i32, shape=(2, self.team + 1))
+        self.team_status, self.team_zero = ti.field(i32, shape=()), ti.field(ti.i64, shape=())
         # list validity (motion.move_body): a common drift of all bodies since the build
         self.drift_v, self.v_lo, self.v_hi = (ti.Vector.field(3, f64, shape=()) for _ in range(3))
         self.since_build = ti.field(i32, shape=())
@@ -454,7 +462,7 @@ class Simulation:
     # absent from checkpoints of session 11 and before: every plane is checked until the next build
     _PLANE_FIELDS = ("body_planes",)
     _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
-                         "body_f_pair", "body_t_pair")
+                         "body_f_pair", "body_t_pair", "team_bar", "team_zero", "team_split", "team_status")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -503,7 +511,7 @@ class Simulation:
         with one thread, or a small scene: runtime.fused_steps), stopping after the first step whose
         status is not 0 (a list rebuild is due, or an instability). The same
         stages in the same order, so the same numbers bit for bit. Returns
-        8 x steps done + that step's status."""
+        32 x steps done + that step's status."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             done = 0
@@ -518,7 +526,118 @@ class Simulation:
                 self._stage_3(rec, parity, True)
                 st = self.status[None]
                 done += 1
-            self.fused_out[None] = 8 * done + st
+            self.fused_out[None] = 32 * done + st
+        return self.fused_out[None]
+
+    @ti.func
+    def _team_barrier(self, g):
+        """Member's g-th arrival at a spin barrier: wait until all self.team
+        members have arrived g times. The arrival and the polls are atomic
+        read-modify-writes, on x86-64 locked instructions, which the CPU keeps
+        in order with every other load and store (runtime.team_steps allows
+        no other CPU): what a member wrote before the barrier is what the
+        others read after it (tests/test_fused.py compares the run bit for
+        bit). A member that waits about 2^30 polls (seconds) flags status 16
+        and goes on; the host then stops the run."""
+        ti.atomic_add(self.team_bar[LINE], 1)
+        z = self.team_zero[None]
+        polls = 0
+        while ti.atomic_add(self.team_bar[LINE], z) < g * self.team:
+            polls += 1
+            if polls > (1 << 30):
+                ti.atomic_or(self.status[None], 16)
+                break
+
+    @ti.func
+    def _team_stage(self, k: ti.template(), w, rec, parity):
+        """Member w's share of stage k (1: contacts, 2: motion): the bodies
+        team_split[k - 1, w] to team_split[k - 1, w + 1] - 1. Each body's results depend
+        on it alone (the pair forces are gathered in stage 2, not
+        scattered), hence not on the shares."""
+        lo = self.team_split[k - 1, w]
+        hi = self.team_split[k - 1, w + 1]
+        for i in range(self.n):
+            if i >= lo and i < hi and self.body_active[i] == 1:
+                if ti.static(k == 1):
+                    contacts.body_contacts(self, i, rec, parity, False)
+                else:
+                    motion.move_body(self, i, False)
+
+    @ti.func
+    def _team_weight(self, k: ti.template(), i):
+        """Work of body i in stage k, in rough units: stage 1 evaluates its
+        own pairs and static contacts, stage 2 gathers its pairs both ways."""
+        wt = 0
+        if self.body_active[i] == 1:
+            if ti.static(k == 1):
+                wt = 2 + self.pair_count[i] + self.spair_count[i]
+            else:
+                wt = 2 + self.pair_count[i] + self.rev_count[i]
+        return wt
+
+    @ti.func
+    def _team_shares(self, k: ti.template()):
+        """Split the bodies into self.team ranges of about equal work in
+        stage k (team_split[k - 1, :]), kept for the launch (launches follow
+        list builds)."""
+        total = 0
+        for i in range(self.n):
+            total += self._team_weight(k, i)
+        self.team_split[k - 1, 0] = 0
+        for w in range(1, self.team + 1):
+            self.team_split[k - 1, w] = self.n
+        acc = 0
+        w = 1
+        for i in range(self.n):
+            acc += self._team_weight(k, i)
+            while w < self.team and acc * self.team >= total * w:
+                self.team_split[k - 1, w] = i + 1
+                w += 1
+
+    @ti.kernel
+    def _team_steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
+        """_steps_kernel with self.team CPU threads (runtime.team_steps): one
+        long-lived task per thread (one block of TEAM_BLOCK items each, the
+        least Taichi splits a CPU loop into), which share out stage 1, meet,
+        share out stage 2, meet, wait while member 0 does the serial stage 3,
+        and meet again; after the last barrier all read the same status.
+        The same stages in the same order as _step_kernel: the same numbers
+        bit for bit. Returns 32 x steps done + that step's status."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self.team_bar[LINE] = 0
+            self.status[None] = 0
+            self._team_shares(1)
+            self._team_shares(2)
+        ti.loop_config(block_dim=TEAM_BLOCK)
+        for item in range(self.team * TEAM_BLOCK):
+            if item % TEAM_BLOCK == 0:
+                w = item // TEAM_BLOCK
+                g = 0
+                done = 0
+                st = 0
+                while done < nmax and st == 0:
+                    parity = (parity0 + done) % 2
+                    rec = -1                              # no load rows (advance(loads=False))
+                    if rec0 >= 0:
+                        rec = rec0 + done
+                    self._team_stage(1, w, rec, parity)
+                    g += 1
+                    self._team_barrier(g)
+                    self._team_stage(2, w, rec, parity)
+                    g += 1
+                    self._team_barrier(g)
+                    if w == 0:
+                        self._stage_3(rec, parity, False)
+                        self.team_status[None] = self.status[None]
+                        self.status[None] = 0
+                    g += 1
+                    self._team_barrier(g)
+                    st = self.team_status[None]
+                    done += 1
+                if w == 0:
+                    self.status[None] = st                # as _step_kernel leaves it
+                    self.fused_out[None] = 32 * done + st
         return self.fused_out[None]
 
     @ti.func
@@ -643,9 +762,10 @@ class Simulation:
             r = 0
             while r < m:
                 row = r if loads else -1
-                if self.fused:
-                    code = self._steps_kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
-                    k, st = code >> 3, code & 7
+                if self.fused or self.team:
+                    kernel = self._team_steps_kernel if self.team else self._steps_kernel
+                    code = kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
+                    k, st = code >> 5, code & 31
                 else:
                     k, st = 1, self._step_kernel(row, self.step_count % 2)
                 r += k
@@ -667,6 +787,10 @@ class Simulation:
                         f"another body beyond numerics.max_overlap = {self.max_overlap[None]} of their dilation "
                         f"radii (cores nearly through each other); likely causes: bodies placed overlapping "
                         f"or on the wrong side of a plane, impacts too fast for k_n, or dt too large")
+                if st & 16:
+                    raise RuntimeError(f"step {self.step_count}: a thread of the team step waited seconds at a "
+                                       f"barrier for the others (machine overloaded?); TICEBOOM_TEAM=0 turns "
+                                       f"the team step off")
                 if st & 1:
                     self._rebuild()
             if loads:
