@@ -231,6 +231,7 @@ class Simulation:
         self.team_bar = ti.field(ti.i64, shape=2 * LINE + 1)
         self.team_split = ti.field(i32, shape=(2, self.team + 1))
         self.team_status, self.team_zero = ti.field(i32, shape=()), ti.field(ti.i64, shape=())
+        self.team_rebuilds, self.team_raw = ti.field(i32, shape=()), ti.field(i32, shape=())
         # list validity (motion.move_body): a common drift of all bodies since the build
         self.drift_v, self.v_lo, self.v_hi = (ti.Vector.field(3, f64, shape=()) for _ in range(3))
         self.since_build = ti.field(i32, shape=())
@@ -462,7 +463,7 @@ class Simulation:
     # absent from checkpoints of session 11 and before: every plane is checked until the next build
     _PLANE_FIELDS = ("body_planes",)
     _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
-                         "body_f_pair", "body_t_pair", "team_bar", "team_zero", "team_split", "team_status")
+                         "body_f_pair", "body_t_pair", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -601,11 +602,19 @@ class Simulation:
         least Taichi splits a CPU loop into), which share out stage 1, meet,
         share out stage 2, meet, wait while member 0 does the serial stage 3,
         and meet again; after the last barrier all read the same status.
-        The same stages in the same order as _step_kernel: the same numbers
-        bit for bit. Returns 32 x steps done + that step's status."""
+        Where a list rebuild alone is due and the rebuild is serial
+        (runtime.serial_rebuild), member 0 builds the lists right there, as
+        _rebuild_serial_kernel would, and splits the shares anew, so the
+        launch goes on (ending it cost a relaunch, and waking the threads,
+        at every rebuild: 4,000 spheres on two threads took 1.3-1.4 ms a
+        step that way, 0.71-0.77 this way); the host adds team_rebuilds to
+        its count and rebuilds itself where the lists overflowed (it then
+        raises). The same stages in the same order as _step_kernel: the same
+        numbers bit for bit. Returns 32 x steps done + that step's status."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             self.team_bar[LINE] = 0
+            self.team_rebuilds[None] = 0
             self.status[None] = 0
             self._team_shares(1)
             self._team_shares(2)
@@ -629,14 +638,26 @@ class Simulation:
                     self._team_barrier(g)
                     if w == 0:
                         self._stage_3(rec, parity, False)
-                        self.team_status[None] = self.status[None]
+                        code = self.status[None]
+                        self.team_raw[None] = code                  # what _step_kernel would leave
+                        if ti.static(self.serial_rebuild):
+                            if code == 1:
+                                # a rebuild alone is due: member 0 builds the lists as
+                                # _rebuild_serial_kernel does, and the launch goes on
+                                self._rebuild_stages()
+                                if self._overflowed() == 0:
+                                    code = 0
+                                    self.team_rebuilds[None] += 1
+                                    self._team_shares(1)
+                                    self._team_shares(2)
+                        self.team_status[None] = code
                         self.status[None] = 0
                     g += 1
                     self._team_barrier(g)
                     st = self.team_status[None]
                     done += 1
                 if w == 0:
-                    self.status[None] = st                # as _step_kernel leaves it
+                    self.status[None] = self.team_raw[None]      # as _step_kernel leaves it
                     self.fused_out[None] = 32 * done + st
         return self.fused_out[None]
 
@@ -766,6 +787,8 @@ class Simulation:
                     kernel = self._team_steps_kernel if self.team else self._steps_kernel
                     code = kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
                     k, st = code >> 5, code & 31
+                    if self.team:
+                        self.rebuild_count += self.team_rebuilds[None]
                 else:
                     k, st = 1, self._step_kernel(row, self.step_count % 2)
                 r += k
