@@ -42,7 +42,7 @@ def test_fused_steps_give_the_run_of_one_launch_per_step():
     assert one[5] == 0 and many[5] < 1500 / 10                   # one launch per step / per 10 or more
     assert np.array_equal(one[0], many[0]) and np.abs(one[0]).max() > 0   # boom and wall loads, every step
     for k in one[1]:
-        if k != "fused_out":
+        if k != "fused_out" and not k.startswith("team_"):      # a launch's own bookkeeping
             assert np.array_equal(one[1][k], many[1][k]), k
     assert one[2] == many[2]                                      # step, time, energy reference, rebuilds
     assert one[3] == many[3]

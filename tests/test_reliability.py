@@ -366,6 +366,9 @@ def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path
             raise ContactOverflowError("a body has 9 neighbours within reach but numerics.max_neighbours = 3",
                                        field="numerics.max_neighbours", needed=9)
     monkeypatch.setattr(Simulation, "_rebuild", rebuild)
+    # one launch a step, so that every rebuild is the host's (fused steps
+    # rebuild inside the launch, and the host only where the lists overflowed)
+    monkeypatch.setenv("TICEBOOM_FUSED_STEPS", "0")
     s = run_scene_file(p, tmp_path / "mid", {"numerics.max_neighbours": 3}, progress=False, render_final=False)
     assert "continuing from the last checkpoint with numerics.max_neighbours = 17" in capsys.readouterr().err
     assert s["max_neighbours"] == 17

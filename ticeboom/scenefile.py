@@ -196,7 +196,11 @@ RULES = {
     "output.probes": (lambda v: 0 <= v <= 1_000_000, "0 to 1e6"),
     "numerics.max_neighbours": (lambda v: 2 <= v <= 256, "2 to 256"),
     "numerics.max_static_neighbours": (lambda v: 1 <= v <= 64, "1 to 64"),
+    "channel.length": (lambda v: 0 < v <= 10_000, "> 0 (at most 10000 m)"),
+    "channel.width": (lambda v: 0 < v <= 1_000, "> 0 (at most 1000 m)"),
 }
+MAX_CYLINDERS = 100_000    # roughness cylinders along one wall
+MAX_SECTIONS = 1_000_000   # Eq. 4 drag sections along the channel
 
 
 def _check_value(key, value, typ, source):
@@ -277,6 +281,14 @@ def _check_case(c: Case, source):
     if ch.walls == "rough" and ch.cylinder_spacing <= ch.cylinder_diameter:
         raise SceneError("channel.cylinder_spacing", ch.cylinder_spacing,
                          f"> channel.cylinder_diameter = {ch.cylinder_diameter} (cylinders must not overlap)", source)
+    if ch.walls == "rough" and ch.length > MAX_CYLINDERS * ch.cylinder_spacing:
+        raise SceneError("channel.cylinder_spacing", ch.cylinder_spacing,
+                         f">= channel.length / {MAX_CYLINDERS} = {ch.length / MAX_CYLINDERS:.3g} m "
+                         f"(at most {MAX_CYLINDERS} roughness cylinders along a wall)", source)
+    if ch.length > MAX_SECTIONS * c.water.section_length:
+        raise SceneError("water.section_length", c.water.section_length,
+                         f">= channel.length / {MAX_SECTIONS} = {ch.length / MAX_SECTIONS:.3g} m "
+                         f"(at most {MAX_SECTIONS} drag sections)", source)
     if not c.ice.thickness < c.ice.diameter:
         raise SceneError("ice.thickness", c.ice.thickness, f"< ice.diameter = {c.ice.diameter}", source)
     if not c.ice.thickness < ch.depth:

@@ -510,13 +510,16 @@ class Simulation:
     def _steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
         """Up to nmax steps of _step_kernel in one serial launch (on a CPU
         with one thread, or a small scene: runtime.fused_steps), stopping after the first step whose
-        status is not 0 (a list rebuild is due, or an instability). The same
-        stages in the same order, so the same numbers bit for bit. Returns
-        32 x steps done + that step's status."""
+        status is not 0 (an instability, or a list rebuild the launch cannot
+        do itself: _rebuild_in_launch builds serial lists in the launch, 4,000
+        spheres 963-992 to 893-905 us a step). The same stages in the same
+        order, so the same numbers bit for bit. Returns 32 x steps done +
+        that step's status."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             done = 0
             st = 0
+            self.team_rebuilds[None] = 0
             while done < nmax and st == 0:
                 self.status[None] = 0
                 parity = (parity0 + done) % 2
@@ -526,9 +529,26 @@ class Simulation:
                 self._stages_1_2(rec, parity, True)
                 self._stage_3(rec, parity, True)
                 st = self.status[None]
+                if ti.static(self.serial_rebuild):
+                    st = self._rebuild_in_launch(st)
                 done += 1
             self.fused_out[None] = 32 * done + st
         return self.fused_out[None]
+
+    @ti.func
+    def _rebuild_in_launch(self, st):
+        """Where a list rebuild alone is due (status st = 1), build the lists
+        here as _rebuild_serial_kernel does (for a serial rebuild only), so
+        that a launch of several steps goes on instead of returning to the
+        host, and count it in team_rebuilds. Returns the status left for
+        the host: 0 then, unless the lists overflowed (the host then
+        rebuilds and raises)."""
+        if st == 1:
+            self._rebuild_stages()
+            if self._overflowed() == 0:
+                st = 0
+                self.team_rebuilds[None] += 1
+        return st
 
     @ti.func
     def _team_barrier(self, g):
@@ -603,8 +623,8 @@ class Simulation:
         share out stage 2, meet, wait while member 0 does the serial stage 3,
         and meet again; after the last barrier all read the same status.
         Where a list rebuild alone is due and the rebuild is serial
-        (runtime.serial_rebuild), member 0 builds the lists right there, as
-        _rebuild_serial_kernel would, and splits the shares anew, so the
+        (runtime.serial_rebuild), member 0 builds the lists right there
+        (_rebuild_in_launch) and splits the shares anew, so the
         launch goes on (ending it cost a relaunch, and waking the threads,
         at every rebuild: 4,000 spheres on two threads took 1.3-1.4 ms a
         step that way, 0.71-0.77 this way); the host adds team_rebuilds to
@@ -641,15 +661,10 @@ class Simulation:
                         code = self.status[None]
                         self.team_raw[None] = code                  # what _step_kernel would leave
                         if ti.static(self.serial_rebuild):
-                            if code == 1:
-                                # a rebuild alone is due: member 0 builds the lists as
-                                # _rebuild_serial_kernel does, and the launch goes on
-                                self._rebuild_stages()
-                                if self._overflowed() == 0:
-                                    code = 0
-                                    self.team_rebuilds[None] += 1
-                                    self._team_shares(1)
-                                    self._team_shares(2)
+                            code = self._rebuild_in_launch(code)
+                            if code == 0 and self.team_raw[None] == 1:
+                                self._team_shares(1)
+                                self._team_shares(2)
                         self.team_status[None] = code
                         self.status[None] = 0
                     g += 1
@@ -787,7 +802,7 @@ class Simulation:
                     kernel = self._team_steps_kernel if self.team else self._steps_kernel
                     code = kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
                     k, st = code >> 5, code & 31
-                    if self.team:
+                    if self.serial_rebuild:
                         self.rebuild_count += self.team_rebuilds[None]
                 else:
                     k, st = 1, self._step_kernel(row, self.step_count % 2)
