@@ -92,6 +92,9 @@ launches = []
 kernel = sim._team_steps_kernel
 sim._team_steps_kernel = lambda *a: launches.append(a[2]) or kernel(*a)
 sim.set_water(cd=0.05, vw=0.4)
+if len(sys.argv) > 4:                      # resume a state written by another process
+    z = np.load(sys.argv[4])
+    sim.restore({k[2:]: z[k] for k in z.files if k.startswith("a_")}, json.loads(str(z["host"])))
 try:
     loads = sim.advance(int(sys.argv[2]))
 except InstabilityError as e:
@@ -103,9 +106,10 @@ np.savez(sys.argv[3], loads=loads, team=sim.team, launches=len(launches), energy
 """
 
 
-def _team_run(tmp_path, mode: str, steps: int, **numerics):
+def _team_run(tmp_path, mode: str, steps: int, resume=None, **numerics):
     """The short rough flume on two Taichi threads in a subprocess, with the
-    team step (TICEBOOM_TEAM=always) or one launch per step (0)."""
+    team step (TICEBOOM_TEAM=always) or one launch per step (0); from the
+    state saved in the file `resume` if given."""
     import json
     import os
     import subprocess
@@ -114,8 +118,8 @@ def _team_run(tmp_path, mode: str, steps: int, **numerics):
     d["numerics"].update(numerics)
     out = tmp_path / f"team_{mode}_{len(numerics)}.npz"
     env = dict(os.environ, TICEBOOM_TEAM=mode)
-    subprocess.run([sys.executable, "-c", _TEAM_SCRIPT, json.dumps(d), str(steps), str(out)],
-                   env=env, check=True, timeout=600)
+    cmd = [sys.executable, "-c", _TEAM_SCRIPT, json.dumps(d), str(steps), str(out)]
+    subprocess.run(cmd + ([str(resume)] if resume else []), env=env, check=True, timeout=600)
     return dict(np.load(out))
 
 
@@ -130,9 +134,37 @@ def test_team_steps_give_the_run_of_one_launch_per_step(tmp_path):
     assert 0 < int(team["launches"]) < 1200 / 5 and int(one["launches"]) == 0
     assert np.abs(team["loads"]).max() > 0 and np.array_equal(team["loads"], one["loads"])
     for k in team:
-        if k.startswith("a_") and not k.startswith("a_team_") and k != "a_fused_out":
+        if k not in ("team", "launches"):
             assert np.array_equal(team[k], one[k]), k
-    assert team["host"] == one["host"] and team["energy"] == one["energy"]
+    assert not any(k.startswith("a_team_") for k in team)        # a launch's scratch is not state
+
+
+@pytest.mark.xdist_group("short_flumes")
+def test_a_state_resumes_on_another_thread_count(tmp_path):
+    # full_state() of this (one-thread) process, restored by the two-thread
+    # team step: the launches' scratch, shaped by the thread count, is not
+    # part of it (session 13's checkpoints carried it and could not resume
+    # on another thread count), and the run goes on as it would have here.
+    import json
+    d = short_flume("rough")
+    sb, _ = build_flume(case_from_dict(d))
+    sim = sb.build()
+    try:
+        sim.set_water(cd=0.05, vw=0.4)
+        sim.advance(600)
+        arrays, host = sim.full_state()
+        saved = tmp_path / "state.npz"
+        np.savez(saved, host=json.dumps(host, default=float), **{"a_" + k: v for k, v in arrays.items()})
+        loads = sim.advance(400)
+        after, host_after = sim.full_state()
+    finally:
+        sim.release()
+    team = _team_run(tmp_path, "always", 400, resume=saved)
+    assert int(team["team"]) == 2
+    assert np.abs(loads).max() > 0 and np.array_equal(team["loads"], loads)
+    for k, v in after.items():
+        assert np.array_equal(team["a_" + k], v), k
+    assert json.loads(str(team["host"])) == json.loads(json.dumps(host_after, default=float))
 
 
 @pytest.mark.xdist_group("short_flumes")

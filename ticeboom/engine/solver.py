@@ -100,7 +100,7 @@ class Simulation:
         sim = free.pop()
         for k, v in vars(plan).items():       # the same Python constants, the new scene's data
             setattr(sim, k, v)
-        for f in sim._fields().values():
+        for f in sim._fields(scratch=True).values():
             f.fill(0)
         sim._start()
         return sim
@@ -462,8 +462,14 @@ class Simulation:
     _WARM_FIELDS = ("pair_warm", "old_warm")
     # absent from checkpoints of session 11 and before: every plane is checked until the next build
     _PLANE_FIELDS = ("body_planes",)
-    _TRANSIENT_FIELDS = ("body_sec_vx", "fused_out", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
-                         "body_f_pair", "body_t_pair", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw")
+    _TRANSIENT_FIELDS = ("body_sec_vx", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
+                         "body_f_pair", "body_t_pair")
+    # a launch's own scratch (its return code, the team step's barrier,
+    # shares and counters), set at each launch: not state, and shaped by the
+    # thread count (team_split), so left out of full_state and dropped from
+    # the checkpoints of session 13, which a run on another thread count
+    # could not resume
+    _LAUNCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -973,10 +979,12 @@ class Simulation:
     # ---------------------------------------------------------------- restart
     _HOST = ("step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count")
 
-    def _fields(self) -> dict:
-        """Every Taichi field of this simulation, by attribute name."""
+    def _fields(self, scratch: bool = False) -> dict:
+        """The Taichi fields of this simulation's state by attribute name;
+        with scratch, every field (the launches' own too)."""
         from taichi.lang.field import Field
-        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+        return {k: v for k, v in vars(self).items()
+                if isinstance(v, Field) and (scratch or k not in self._LAUNCH_FIELDS)}
 
     def full_state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Everything the next step depends on, for an exact restart: every
@@ -991,7 +999,7 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
-        arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS}
+        arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS + self._LAUNCH_FIELDS}
         for k in self._TRANSIENT_FIELDS:       # written and read within one step: absent from older checkpoints
             if k not in arrays and k in fields:
                 arrays[k] = fields[k].to_numpy()
