@@ -226,12 +226,16 @@ class Simulation:
         self.fused_out = ti.field(i32, shape=())
         # the team step (_team_steps_kernel): the barrier count, alone on its
         # cache line (element LINE of 2 LINE + 1: a member polling it must not
-        # take the line of data the others read), each member's first body,
-        # the step's status as the members read it, a zero no compiler can fold
+        # take the line of data the others read), each member's first body
+        # in stages 1 and 2, the step's status as the members read it, a zero no compiler can fold
         self.team_bar = ti.field(ti.i64, shape=2 * LINE + 1)
         self.team_split = ti.field(i32, shape=(2, self.team + 1))
         self.team_status, self.team_zero = ti.field(i32, shape=()), ti.field(ti.i64, shape=())
         self.team_rebuilds, self.team_raw = ti.field(i32, shape=()), ti.field(i32, shape=())
+        # each member's polls at its last barriers (_team_balance): its own
+        # cache line, element w LINE + b (b = 0: after stage 1; 1, 2: after
+        # stage 2, by the parity of the step)
+        self.team_wait = ti.field(ti.i64, shape=ti.max(1, self.team) * LINE + 3)
         # list validity (motion.move_body): a common drift of all bodies since the build
         self.drift_v, self.v_lo, self.v_hi = (ti.Vector.field(3, f64, shape=()) for _ in range(3))
         self.since_build = ti.field(i32, shape=())
@@ -469,7 +473,8 @@ class Simulation:
     # thread count (team_split), so left out of full_state and dropped from
     # the checkpoints of session 13, which a run on another thread count
     # could not resume
-    _LAUNCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw")
+    _LAUNCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
+                      "team_wait")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -565,7 +570,8 @@ class Simulation:
         no other CPU): what a member wrote before the barrier is what the
         others read after it (tests/test_fused.py compares the run bit for
         bit). A member that waits about 2^30 polls (seconds) flags status 16
-        and goes on; the host then stops the run."""
+        and goes on; the host then stops the run. Returns the polls (about
+        5-10 ns each on the VM of docs/performance.md)."""
         ti.atomic_add(self.team_bar[LINE], 1)
         z = self.team_zero[None]
         polls = 0
@@ -574,6 +580,7 @@ class Simulation:
             if polls > (1 << 30):
                 ti.atomic_or(self.status[None], 16)
                 break
+        return polls
 
     @ti.func
     def _team_stage(self, k: ti.template(), w, rec, parity):
@@ -605,8 +612,8 @@ class Simulation:
     @ti.func
     def _team_shares(self, k: ti.template()):
         """Split the bodies into self.team ranges of about equal work in
-        stage k (team_split[k - 1, :]), kept for the launch (launches follow
-        list builds)."""
+        stage k (team_split[k - 1, :]) by _team_weight: the start, at a
+        first launch, that _team_balance then corrects."""
         total = 0
         for i in range(self.n):
             total += self._team_weight(k, i)
@@ -621,6 +628,30 @@ class Simulation:
                 self.team_split[k - 1, w] = i + 1
                 w += 1
 
+    @ti.func
+    def _team_balance(self, k: ti.template(), b):
+        """Move the boundaries of stage k's shares towards equal times, from
+        the polls each member waited at the barrier after that stage
+        (team_wait slot b): where member w waited longer than member w - 1,
+        w - 1 finished later and gives bodies to w, by the difference / 512,
+        at most n / (8 team) bodies a step. The weights of _team_shares miss
+        what a pair costs (touching or not, a plane or not): 4,000 settled
+        spheres on two threads had member 1 waiting about 4,700 polls a step
+        after stage 1 and member 0 about 500 (a poll is about 3.5 ns on the
+        VM of docs/performance.md); with the boundary moved by the
+        difference / 64 the shares swung, and both waited about 5,000;
+        with / 512 both about 2,000, what the steps' own jitter leaves. The
+        shares do not enter the results (_team_stage): the run stays the
+        same bit for bit."""
+        cap = ti.max(1, self.n // (8 * self.team))
+        for w in range(1, self.team):
+            diff = self.team_wait[w * LINE + b] - self.team_wait[(w - 1) * LINE + b]
+            move = ti.cast(ti.min(ti.max(diff // 512, -cap), cap), ti.i32)
+            lo = self.team_split[k - 1, w - 1] + 1
+            hi = self.team_split[k - 1, w + 1] - 1
+            if lo <= hi:
+                self.team_split[k - 1, w] = ti.min(ti.max(self.team_split[k - 1, w] - move, lo), hi)
+
     @ti.kernel
     def _team_steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
         """_steps_kernel with self.team CPU threads (runtime.team_steps): one
@@ -630,20 +661,25 @@ class Simulation:
         and meet again; after the last barrier all read the same status.
         Where a list rebuild alone is due and the rebuild is serial
         (runtime.serial_rebuild), member 0 builds the lists right there
-        (_rebuild_in_launch) and splits the shares anew, so the
-        launch goes on (ending it cost a relaunch, and waking the threads,
+        (_rebuild_in_launch), so the launch goes on (ending it cost a relaunch, and waking the threads,
         at every rebuild: 4,000 spheres on two threads took 1.3-1.4 ms a
         step that way, 0.71-0.77 this way); the host adds team_rebuilds to
         its count and rebuilds itself where the lists overflowed (it then
-        raises). The same stages in the same order as _step_kernel: the same
-        numbers bit for bit. Returns 32 x steps done + that step's status."""
+        raises). The shares are split by weight at the first launch, then
+        moved after every step towards equal times (_team_balance). The same
+        stages in the same order as _step_kernel: the same numbers bit for
+        bit. Returns 32 x steps done + that step's status."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             self.team_bar[LINE] = 0
             self.team_rebuilds[None] = 0
             self.status[None] = 0
-            self._team_shares(1)
-            self._team_shares(2)
+            if self.team_split[0, self.team] != self.n:    # a first launch: by weight, then _team_balance
+                self._team_shares(1)
+                self._team_shares(2)
+            for w in range(self.team):
+                for b in ti.static(range(3)):
+                    self.team_wait[w * LINE + b] = 0
         ti.loop_config(block_dim=TEAM_BLOCK)
         for item in range(self.team * TEAM_BLOCK):
             if item % TEAM_BLOCK == 0:
@@ -658,19 +694,22 @@ class Simulation:
                         rec = rec0 + done
                     self._team_stage(1, w, rec, parity)
                     g += 1
-                    self._team_barrier(g)
+                    self.team_wait[w * LINE] = self._team_barrier(g)
                     self._team_stage(2, w, rec, parity)
                     g += 1
-                    self._team_barrier(g)
+                    self.team_wait[w * LINE + 1 + done % 2] = self._team_barrier(g)
                     if w == 0:
                         self._stage_3(rec, parity, False)
                         code = self.status[None]
                         self.team_raw[None] = code                  # what _step_kernel would leave
                         if ti.static(self.serial_rebuild):
                             code = self._rebuild_in_launch(code)
-                            if code == 0 and self.team_raw[None] == 1:
-                                self._team_shares(1)
-                                self._team_shares(2)
+                        # this step's waits after stage 1 (written before the
+                        # members came to the last barrier), the previous
+                        # step's after stage 2 (before the one before)
+                        self._team_balance(1, 0)
+                        if done > 0:
+                            self._team_balance(2, 1 + (done - 1) % 2)
                         self.team_status[None] = code
                         self.status[None] = 0
                     g += 1
