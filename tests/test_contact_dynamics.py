@@ -166,10 +166,15 @@ def test_sphere_only_scene_matches_the_general_path():
         assert sim.spheres_only == sim.isotropic == (not with_disk)
         sim.advance(600, loads=False)
         st = sim.state()
-        runs.append((st["x"][:64], st["v"][:64], st["w"][:64], sim.contact_count()))
+        runs.append((st["x"][:64], st["v"][:64], st["w"][:64], sim.contact_count(), sim.contacts()))
         sim.release()
-    (x0, v0, w0, c0), (x1, v1, w1, c1) = runs
+    (x0, v0, w0, c0, k0), (x1, v1, w1, c1, k1) = runs
     assert c0 == c1 > 64                                     # a settling pack in contact
+    # the spheres' contact points come from the line of centres, the
+    # general path's from the stored arms: the same points
+    assert np.array_equal(k0["pair_i"], k1["pair_i"]) and np.array_equal(k0["pair_j"], k1["pair_j"])
+    assert np.abs(k0["pair_point"] - k1["pair_point"]).max() < 1e-12
+    assert np.abs(k0["pair_force"] - k1["pair_force"]).max() < 1e-9
     assert np.abs(x0 - x1).max() < 1e-13                    # measured: 1e-16 m, 4e-15 m/s, 7e-14 rad/s
     assert np.abs(v0 - v1).max() < 1e-11 and np.abs(v0).max() > 0.1
     assert np.abs(w0 - w1).max() < 1e-11 * np.abs(w0).max() and np.abs(w0).max() > 1.0

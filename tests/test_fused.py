@@ -48,6 +48,32 @@ def test_fused_steps_give_the_run_of_one_launch_per_step():
     assert one[3] == many[3]
 
 
+def test_fused_sphere_steps_give_the_run_of_one_launch_per_step():
+    # A scene of spheres keeps n x F_t per slot for the gather and sums the
+    # moments as stage 1 goes in the fused step (contact_law.sphere_moment):
+    # the same run bit for bit.
+    from ticeboom.packs import dense_pack
+    runs = []
+    for fused in (False, True):
+        sim = dense_pack(64, sphere=True, dt=5e-4).build()
+        own = sim.fused, sim.serial_rebuild
+        sim.fused = sim.serial_rebuild = fused
+        try:
+            sim.advance(600, loads=False)
+            runs.append(sim.full_state() + (sim.energy(), sim.contacts()))
+        finally:
+            sim.fused, sim.serial_rebuild = own
+            sim.release()
+    (a0, h0, e0, c0), (a1, h1, e1, c1) = runs
+    assert h0["rebuild_count"] > 2 and len(c0["pair_i"]) > 64
+    assert np.abs(a0["body_w"]).max() > 1.0                  # frictional moments turned them
+    for k in a0:
+        assert np.array_equal(a0[k], a1[k]), k
+    assert h0 == h1 and e0 == e1
+    for k in c0:
+        assert np.array_equal(c0[k], c1[k]), k
+
+
 @pytest.mark.xdist_group("short_flumes")
 def test_fused_steps_stop_at_the_step_that_blows_up():
     msgs = []

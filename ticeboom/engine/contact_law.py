@@ -62,3 +62,13 @@ def friction_coefficient(mu_flat, mu_edge, edge_a, edge_b, rule_either: ti.templ
         if edge_a == 1 and edge_b == 1:
             mu = mu_edge
     return mu
+
+
+@ti.func
+def sphere_moment(R2, delta, lever):
+    """Moment [N m] of a sphere-sphere contact force on the sphere of
+    dilation radius R2 [m] about its centre, from the overlap delta [m] and
+    lever = n x F_t [N] (n: the normal from the other sphere): its arm
+    from the centre to the contact point, the middle of the overlap, is
+    -(R2 - delta/2) n for either sphere of the pair (contact_frame)."""
+    return -(R2 - 0.5 * delta) * lever

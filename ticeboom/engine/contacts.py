@@ -259,6 +259,7 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
         delta = 0.0
         p_damp = 0.0
         slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
+        lever = vec3(0.0)
         if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
             nj = s.body_n[j]
             vj, wj = predicted_motion(s, j)
@@ -274,14 +275,28 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
                 ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
             if touching == 1:
                 slip = slip2
+                if ti.static(s.spheres_only):
+                    lever = n.cross(ft)
         s.pair_force[i, k] = f
-        s.pair_arm_a[i, k] = cp - xi
-        s.pair_arm_b[i, k] = cp - xj
-        if ti.static(scatter):
-            s.body_f_pair[i] = s.body_f_pair[i] + f
-            s.body_t_pair[i] = s.body_t_pair[i] + (cp - xi).cross(f)
-            s.body_f_pair[j] = s.body_f_pair[j] - f
-            s.body_t_pair[j] = s.body_t_pair[j] - (cp - xj).cross(f)
+        if ti.static(s.spheres_only):
+            # (cp - x) x F = -(R2 - delta/2) n x F_t for either sphere
+            # (contact_frame), so the slot keeps n x F_t alone
+            if ti.static(scatter):
+                s.body_f_pair[i] = s.body_f_pair[i] + f
+                s.body_t_pair[i] = s.body_t_pair[i] + law.sphere_moment(R2i, delta, lever)
+                s.body_f_pair[j] = s.body_f_pair[j] - f
+                s.body_t_pair[j] = s.body_t_pair[j] + law.sphere_moment(s.body_R2[j], delta, lever)
+            else:
+                s.pair_lever[i, k] = lever
+        else:
+            s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
+            if ti.static(scatter):
+                s.body_f_pair[i] = s.body_f_pair[i] + f
+                s.body_t_pair[i] = s.body_t_pair[i] + (cp - xi).cross(f)
+                s.body_f_pair[j] = s.body_f_pair[j] - f
+                s.body_t_pair[j] = s.body_t_pair[j] - (cp - xj).cross(f)
+            else:
+                s.pair_arm_b[i, k] = cp - xj
         s.pair_delta[i, k] = delta
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt

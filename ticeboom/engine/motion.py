@@ -17,6 +17,7 @@ angular velocity is integrated in the initial body frame.
 """
 import taichi as ti
 
+from . import contact_law as law
 from . import quaternion as quat
 
 
@@ -71,17 +72,24 @@ def gather_forces(s: ti.template(), i, scatter: ti.template()):
         s.body_f_pair[i] = ti.math.vec3(0.0)
         s.body_t_pair[i] = ti.math.vec3(0.0)
     else:
+        R2 = s.body_R2[i]
         for r in range(s.rev_count[i]):
             ref = s.rev_ref[i, r]
             o = ref // s.max_pairs
             k = ref - o * s.max_pairs
             fk = s.pair_force[o, k]
             f -= fk
-            t -= s.pair_arm_b[o, k].cross(fk)
+            if ti.static(s.spheres_only):
+                t += law.sphere_moment(R2, s.pair_delta[o, k], s.pair_lever[o, k])
+            else:
+                t -= s.pair_arm_b[o, k].cross(fk)
         for k in range(s.pair_count[i]):
             fk = s.pair_force[i, k]
             f += fk
-            t += s.pair_arm_a[i, k].cross(fk)
+            if ti.static(s.spheres_only):
+                t += law.sphere_moment(R2, s.pair_delta[i, k], s.pair_lever[i, k])
+            else:
+                t += s.pair_arm_a[i, k].cross(fk)
     f += s.body_f_static[i]
     t += s.body_t_static[i]
     f += s.body_mass[i] * s.gravity[None]

@@ -293,7 +293,17 @@ class Simulation:
         self.pair_count = ti.field(i32, shape=n)
         self.pair_j = ti.field(i32, shape=(n, M))
         self.pair_ft, self.pair_force = V3((n, M)), V3((n, M))
-        self.pair_arm_a, self.pair_arm_b = V3((n, M)), V3((n, M))
+        # the pair's moments (contacts.body_contacts): lever arms from each
+        # centre to the contact point, or in a scene of spheres n x F_t
+        # alone (contact_law.sphere_moment), which stage 2 scales by each
+        # sphere's arm; pair_arm_b and pair_lever are read only by the gather
+        # (motion.gather_forces) within the step, not stored by the serial
+        # fused step, and are not state
+        A = (1, 1) if self.spheres_only else (n, M)
+        self.pair_arm_a, self.pair_arm_b = V3(A), V3(A)
+        self.pair_lever = V3((n, M) if self.spheres_only else (1, 1))
+        # fields this scene does not use (one element), whatever shape a checkpoint gives them
+        self._unused = {"pair_arm_a"} if self.spheres_only else set()
         self.pair_delta = ti.field(f64, shape=(n, M))
         self.rev_count = ti.field(i32, shape=n)
         self.rev_ref = ti.field(i32, shape=(n, M))
@@ -469,12 +479,13 @@ class Simulation:
     _TRANSIENT_FIELDS = ("body_sec_vx", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
                          "body_f_pair", "body_t_pair")
     # a launch's own scratch (its return code, the team step's barrier,
-    # shares and counters), set at each launch: not state, and shaped by the
-    # thread count (team_split), so left out of full_state and dropped from
-    # the checkpoints of session 13, which a run on another thread count
-    # could not resume
+    # shares and counters), set at each launch, and the gather's moments,
+    # written and read within a step: not state, and shaped by the thread
+    # count (team_split), so left out of full_state and dropped from the
+    # checkpoints of session 13, which a run on another thread count could
+    # not resume
     _LAUNCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
-                      "team_wait")
+                      "team_wait", "pair_arm_b", "pair_lever")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -1057,6 +1068,8 @@ class Simulation:
                              "the fields of a simulation built from the same scene and ticeboom version")
         for k, f in fields.items():
             a, shape = arrays[k], tuple(f.to_numpy().shape)
+            if k in self._unused:          # a scene of spheres before session 14 kept its arms
+                arrays[k] = a = f.to_numpy()
             if a.shape != shape and self._slot_grown(a.shape, shape):
                 # numerics.max_neighbours raised on resume: slots beyond a body's
                 # pair count are unused (the next rebuild fills them), so the
@@ -1105,9 +1118,14 @@ class Simulation:
         used = (np.arange(M)[None, :] < cnt[:, None]) & (self.pair_delta.to_numpy() > 0)
         ii, kk = np.nonzero(used)
         pj = self.pair_j.to_numpy()[ii, kk]
+        if self.spheres_only:       # the middle of the overlap on the line of centres (contacts.contact_frame)
+            d = x[ii] - x[pj]
+            nrm = d / np.linalg.norm(d, axis=1)[:, None]
+            arm = -(self.scene.R2[ii] - 0.5 * self.pair_delta.to_numpy()[ii, kk])[:, None] * nrm
+        else:
+            arm = self.pair_arm_a.to_numpy()[ii, kk]
         out = dict(pair_i=ii.astype(np.int32), pair_j=pj.astype(np.int32),
-                   pair_force=self.pair_force.to_numpy()[ii, kk],
-                   pair_point=x[ii] + self.pair_arm_a.to_numpy()[ii, kk])
+                   pair_force=self.pair_force.to_numpy()[ii, kk], pair_point=x[ii] + arm)
         bodies, ids, forces, points = [], [], [], []
         if self.n_planes:
             pd = self.plane_delta.to_numpy()
