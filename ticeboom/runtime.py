@@ -95,8 +95,8 @@ def fused_steps(n_bodies: int, spheres_only: bool) -> bool:
     (Simulation.advance)? On a CPU backend with one thread, where a serial
     kernel loses nothing and saves the per-step launch and status read and
     lets stage 1 sum the pair forces as it goes; and with more threads for
-    scenes of up to FUSED_MAX_BODIES bodies (spheres, other), too small for
-    the team step (team_steps) to gain on one thread. On the 2-vCPU VM of
+    scenes of up to FUSED_MAX_BODIES bodies (spheres, other), where one
+    thread is faster than the team step (team_steps). On the 2-vCPU VM of
     docs/performance.md, two threads in the team step took 241 against 247
     us a step for 1,000 spheres, 153 against 78 for 400; 436 against 743
     for 1,000 disks and 231 against 291 for 400. Never on a GPU.

@@ -336,8 +336,9 @@ def rim_scan(c, n, R, cb, nb, Rb, reference: ti.template()):
                 if ti.static(reference):
                     t_ref = _refine_rim_illinois(c, u, v, R, lo, th, d_prev, dk, cb, nb, Rb)
                 else:
-                    t_ref, cr, sr = _refine_rim(c, u, v, R, lo, th, d_prev, dk,
-                                                (lo * dk - th * d_prev) / (dk - d_prev), cb, nb, Rb)
+                    t_ref, _, _ = _refine_rim(c, u, v, R, lo, th, d_prev, dk,
+                                              (lo * dk - th * d_prev) / (dk - d_prev), cb, nb, Rb)
+            # cos and sin afresh: t_ref may also be the sample th itself
             pr = c + R * (ti.cos(t_ref) * u + ti.sin(t_ref) * v)
             qr, er = point_disk(pr, cb, nb, Rb)
             gr = (pr - qr).norm_sqr()

@@ -70,6 +70,18 @@ class EnergyReport:
         return self.damping + self.slip
 
 
+@ti.func
+def launch_code(done, st, built):
+    """What a launch of several steps returns (one i64): the steps done,
+    the last step's status (5 bits) and the lists it built itself."""
+    return (ti.cast(built, ti.i64) << 32) | (ti.cast(done, ti.i64) << 5) | ti.cast(st, ti.i64)
+
+
+def read_launch_code(code: int) -> tuple[int, int, int]:
+    """(steps done, status, lists built) from launch_code."""
+    return (code >> 5) & ((1 << 27) - 1), code & 31, code >> 32
+
+
 @ti.data_oriented
 class Simulation:
     """A built scene on the device. Create it with SceneBuilder.build()."""
@@ -223,7 +235,7 @@ class Simulation:
         self.grid_dims = ti.Vector([int(d) for d in self.dims])
         self.cell_size = self.cell
         self.status = ti.field(i32, shape=())
-        self.fused_out = ti.field(i32, shape=())
+        self.fused_out = ti.field(ti.i64, shape=())
         # the team step (_team_steps_kernel): the barrier count, alone on its
         # cache line (element LINE of 2 LINE + 1: a member polling it must not
         # take the line of data the others read), each member's first body
@@ -529,14 +541,14 @@ class Simulation:
         return self.status[None]
 
     @ti.kernel
-    def _steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
+    def _steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i64:
         """Up to nmax steps of _step_kernel in one serial launch (on a CPU
         with one thread, or a small scene: runtime.fused_steps), stopping after the first step whose
         status is not 0 (an instability, or a list rebuild the launch cannot
         do itself: _rebuild_in_launch builds serial lists in the launch, 4,000
         spheres 963-992 to 893-905 us a step). The same stages in the same
-        order, so the same numbers bit for bit. Returns 32 x steps done +
-        that step's status."""
+        order, so the same numbers bit for bit. Returns the steps done, the
+        last one's status and the lists built in the launch (launch_code)."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             done = 0
@@ -554,7 +566,7 @@ class Simulation:
                 if ti.static(self.serial_rebuild):
                     st = self._rebuild_in_launch(st)
                 done += 1
-            self.fused_out[None] = 32 * done + st
+            self.fused_out[None] = launch_code(done, st, self.team_rebuilds[None])
         return self.fused_out[None]
 
     @ti.func
@@ -562,7 +574,8 @@ class Simulation:
         """Where a list rebuild alone is due (status st = 1), build the lists
         here as _rebuild_serial_kernel does (for a serial rebuild only), so
         that a launch of several steps goes on instead of returning to the
-        host, and count it in team_rebuilds. Returns the status left for
+        host, and count it in team_rebuilds (the host adds them to its
+        count, launch_code). Returns the status left for
         the host: 0 then, unless the lists overflowed (the host then
         rebuilds and raises)."""
         if st == 1:
@@ -664,7 +677,7 @@ class Simulation:
                 self.team_split[k - 1, w] = ti.min(ti.max(self.team_split[k - 1, w] - move, lo), hi)
 
     @ti.kernel
-    def _team_steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i32:
+    def _team_steps_kernel(self, rec0: ti.i32, parity0: ti.i32, nmax: ti.i32) -> ti.i64:
         """_steps_kernel with self.team CPU threads (runtime.team_steps): one
         long-lived task per thread (one block of TEAM_BLOCK items each, the
         least Taichi splits a CPU loop into), which share out stage 1, meet,
@@ -674,12 +687,11 @@ class Simulation:
         (runtime.serial_rebuild), member 0 builds the lists right there
         (_rebuild_in_launch), so the launch goes on (ending it cost a relaunch, and waking the threads,
         at every rebuild: 4,000 spheres on two threads took 1.3-1.4 ms a
-        step that way, 0.71-0.77 this way); the host adds team_rebuilds to
-        its count and rebuilds itself where the lists overflowed (it then
-        raises). The shares are split by weight at the first launch, then
+        step that way, 0.71-0.77 this way); the host rebuilds itself where
+        the lists overflowed (it then raises). The shares are split by weight at the first launch, then
         moved after every step towards equal times (_team_balance). The same
         stages in the same order as _step_kernel: the same numbers bit for
-        bit. Returns 32 x steps done + that step's status."""
+        bit. Returns what _steps_kernel returns (launch_code)."""
         ti.loop_config(serialize=True)
         for _ in range(1):
             self.team_bar[LINE] = 0
@@ -729,7 +741,7 @@ class Simulation:
                     done += 1
                 if w == 0:
                     self.status[None] = self.team_raw[None]      # as _step_kernel leaves it
-                    self.fused_out[None] = 32 * done + st
+                    self.fused_out[None] = launch_code(done, st, self.team_rebuilds[None])
         return self.fused_out[None]
 
     @ti.func
@@ -856,10 +868,9 @@ class Simulation:
                 row = r if loads else -1
                 if self.fused or self.team:
                     kernel = self._team_steps_kernel if self.team else self._steps_kernel
-                    code = kernel(row, self.step_count % 2, 1 if self.step_count == 0 else m - r)
-                    k, st = code >> 5, code & 31
-                    if self.serial_rebuild:
-                        self.rebuild_count += self.team_rebuilds[None]
+                    k, st, built = read_launch_code(kernel(row, self.step_count % 2,
+                                                           1 if self.step_count == 0 else m - r))
+                    self.rebuild_count += built
                 else:
                     k, st = 1, self._step_kernel(row, self.step_count % 2)
                 r += k
