@@ -37,7 +37,7 @@ import sys
 import time
 
 PAPER_FLOE_STEPS_PER_S = 7e4        # 4000 floes, 250,000 steps in 4 h (800 MHz Pentium 3)
-DEFAULT_SETTLE = {"disk": 300, "sphere": 2000}   # spheres (1.3 kg) ring longer than disks (0.2 kg)
+DEFAULT_SETTLE = {"disk": 300, "sphere": 10000}   # spheres (1.3 kg) ring longer than disks (0.2 kg): docs/performance.md
 
 
 def _state_summary(sim) -> dict:
