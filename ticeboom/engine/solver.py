@@ -239,7 +239,8 @@ class Simulation:
         # the team step (_team_steps_kernel): the barrier count, alone on its
         # cache line (element LINE of 2 LINE + 1: a member polling it must not
         # take the line of data the others read), each member's first body
-        # in stages 1 and 2, the step's status as the members read it, a zero no compiler can fold
+        # in stages 1 and 2, the step's status as the members read it, a
+        # zero no compiler can fold
         self.team_bar = ti.field(ti.i64, shape=2 * LINE + 1)
         self.team_split = ti.field(i32, shape=(2, self.team + 1))
         self.team_status, self.team_zero = ti.field(i32, shape=()), ti.field(ti.i64, shape=())
@@ -496,7 +497,7 @@ class Simulation:
     # count (team_split), so left out of full_state and dropped from the
     # checkpoints of session 13, which a run on another thread count could
     # not resume
-    _LAUNCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
+    _SCRATCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
                       "team_wait", "pair_arm_b", "pair_lever")
 
     def _reset_reuse(self):
@@ -595,7 +596,7 @@ class Simulation:
         others read after it (tests/test_fused.py compares the run bit for
         bit). A member that waits about 2^30 polls (seconds) flags status 16
         and goes on; the host then stops the run. Returns the polls (about
-        5-10 ns each on the VM of docs/performance.md)."""
+        3.5 ns each on the VM of docs/performance.md)."""
         ti.atomic_add(self.team_bar[LINE], 1)
         z = self.team_zero[None]
         polls = 0
@@ -685,10 +686,11 @@ class Simulation:
         and meet again; after the last barrier all read the same status.
         Where a list rebuild alone is due and the rebuild is serial
         (runtime.serial_rebuild), member 0 builds the lists right there
-        (_rebuild_in_launch), so the launch goes on (ending it cost a relaunch, and waking the threads,
-        at every rebuild: 4,000 spheres on two threads took 1.3-1.4 ms a
-        step that way, 0.71-0.77 this way); the host rebuilds itself where
-        the lists overflowed (it then raises). The shares are split by weight at the first launch, then
+        (_rebuild_in_launch), so the launch goes on (ending it cost a
+        relaunch, and waking the threads, at every rebuild: 4,000 spheres on
+        two threads took 1.3-1.4 ms a step that way, 0.71-0.77 this way);
+        the host rebuilds itself where the lists overflowed (it then
+        raises). The shares are split by weight at the first launch, then
         moved after every step towards equal times (_team_balance). The same
         stages in the same order as _step_kernel: the same numbers bit for
         bit. Returns what _steps_kernel returns (launch_code)."""
@@ -1045,7 +1047,7 @@ class Simulation:
         with scratch, every field (the launches' own too)."""
         from taichi.lang.field import Field
         return {k: v for k, v in vars(self).items()
-                if isinstance(v, Field) and (scratch or k not in self._LAUNCH_FIELDS)}
+                if isinstance(v, Field) and (scratch or k not in self._SCRATCH_FIELDS)}
 
     def full_state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Everything the next step depends on, for an exact restart: every
@@ -1060,7 +1062,7 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
-        arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS + self._LAUNCH_FIELDS}
+        arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS + self._SCRATCH_FIELDS}
         for k in self._TRANSIENT_FIELDS:       # written and read within one step: absent from older checkpoints
             if k not in arrays and k in fields:
                 arrays[k] = fields[k].to_numpy()
