@@ -97,9 +97,10 @@ def fused_steps(n_bodies: int, spheres_only: bool) -> bool:
     lets stage 1 sum the pair forces as it goes; and with more threads for
     scenes of up to FUSED_MAX_BODIES bodies (spheres, other), where one
     thread is faster than the team step (team_steps). On the 2-vCPU VM of
-    docs/performance.md, two threads in the team step took 114-132 against
-    171-219 us a step for 1,000 settled spheres, 78-86 against 113-124 for
-    700, 59-74 against 79-82 for 500 (session 14); 436 against 743 for
+    docs/performance.md, two threads in the team step took 114-125 against
+    171-210 us a step for 1,000 settled spheres, 78-84 against 113-124 for
+    700, 59-72 against 79-82 for 500 (session 14, best of 3 runs, two
+    processes each); 436 against 743 for
     1,000 disks and 231 against 291 for 400 (session 13). Never on a GPU.
     TICEBOOM_FUSED_STEPS=0 turns it off (one launch per step)."""
     if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":

@@ -278,25 +278,27 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
                 if ti.static(s.spheres_only):
                     lever = n.cross(ft)
         s.pair_force[i, k] = f
+        # the moments on i and on j, as the gather forms them (motion.gather_forces)
+        m_i = vec3(0.0)
+        m_j = vec3(0.0)
         if ti.static(s.spheres_only):
             # (cp - x) x F = -(R2 - delta/2) n x F_t for either sphere
             # (contact_frame), so the slot keeps n x F_t alone
-            if ti.static(scatter):
-                s.body_f_pair[i] = s.body_f_pair[i] + f
-                s.body_t_pair[i] = s.body_t_pair[i] + law.sphere_moment(R2i, delta, lever)
-                s.body_f_pair[j] = s.body_f_pair[j] - f
-                s.body_t_pair[j] = s.body_t_pair[j] + law.sphere_moment(s.body_R2[j], delta, lever)
-            else:
-                s.pair_lever[i, k] = lever
+            m_i = law.sphere_moment(R2i, delta, lever)
+            m_j = law.sphere_moment(s.body_R2[j], delta, lever)
         else:
             s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
-            if ti.static(scatter):
-                s.body_f_pair[i] = s.body_f_pair[i] + f
-                s.body_t_pair[i] = s.body_t_pair[i] + (cp - xi).cross(f)
-                s.body_f_pair[j] = s.body_f_pair[j] - f
-                s.body_t_pair[j] = s.body_t_pair[j] - (cp - xj).cross(f)
-            else:
-                s.pair_arm_b[i, k] = cp - xj
+            m_i = (cp - xi).cross(f)
+            m_j = -(cp - xj).cross(f)
+        if ti.static(scatter):
+            s.body_f_pair[i] = s.body_f_pair[i] + f
+            s.body_t_pair[i] = s.body_t_pair[i] + m_i
+            s.body_f_pair[j] = s.body_f_pair[j] - f
+            s.body_t_pair[j] = s.body_t_pair[j] + m_j
+        elif ti.static(s.spheres_only):               # what the gather alone reads
+            s.pair_lever[i, k] = lever
+        else:
+            s.pair_arm_b[i, k] = cp - xj
         s.pair_delta[i, k] = delta
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt

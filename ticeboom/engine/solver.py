@@ -595,8 +595,8 @@ class Simulation:
         no other CPU): what a member wrote before the barrier is what the
         others read after it (tests/test_fused.py compares the run bit for
         bit). A member that waits about 2^30 polls (seconds) flags status 16
-        and goes on; the host then stops the run. Returns the polls (about
-        3.5 ns each on the VM of docs/performance.md)."""
+        and goes on; the host then stops the run. Returns the polls (at most
+        about 3.5 ns each on the VM of docs/performance.md)."""
         ti.atomic_add(self.team_bar[LINE], 1)
         z = self.team_zero[None]
         polls = 0
@@ -661,11 +661,11 @@ class Simulation:
         w - 1 finished later and gives bodies to w, by the difference / 512,
         at most n / (8 team) bodies a step. The weights of _team_shares miss
         what a pair costs (touching or not, a plane or not): 4,000 settled
-        spheres on two threads had member 1 waiting about 4,700 polls a step
-        after stage 1 and member 0 about 500 (a poll is about 3.5 ns on the
-        VM of docs/performance.md); with the boundary moved by the
-        difference / 64 the shares swung, and both waited about 5,000;
-        with / 512 both about 2,000, what the steps' own jitter leaves. The
+        spheres on two threads had member 1 waiting 4,400-4,700 polls a step
+        after stage 1 and member 0 500-1,200 (a poll is at most about 3.5 ns
+        on the VM of docs/performance.md); with the boundary moved by the
+        difference / 64 the shares swung, and both waited 5,000-7,000;
+        with / 512 both 2,000-4,000, alike, as the steps' own jitter leaves. The
         shares do not enter the results (_team_stage): the run stays the
         same bit for bit."""
         cap = ti.max(1, self.n // (8 * self.team))
