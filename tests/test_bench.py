@@ -134,3 +134,25 @@ def test_thread_scaling_reports_speedups_measured_in_one_run():
     # (the other test worker busy) it once exceeded 4 (session 11)
     assert all(0.0 < v < 50.0 and np.isfinite(v) for v in r["speedup"]["2"].values())
     assert r["machine"]["cpu_count"] >= 1
+
+
+def test_profile_sees_the_stages():
+    # the profile runs one launch per step: a fused launch of many steps
+    # would show as one kernel, all of it "other"
+    out = subprocess.run([sys.executable, "-m", "ticeboom.bench", "profile", "sphere", "200", "20", "10", "1"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    st = r["no_loads"]["stages_s"]
+    assert r["one_launch_per_step"] and st["contacts"] > 0 and st["motion"] > 0
+    assert st["contacts"] + st["motion"] > st["other"]
+
+
+def test_bench_energy_bookkeeping_flag():
+    out = subprocess.run([sys.executable, "-m", "ticeboom.bench", "sphere", "100", "5", "5", "1", "1", "1"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    on = json.loads(out.stdout.strip().splitlines()[-1])
+    assert on["energy_bookkeeping"] is True and math.isfinite(on["energy_balance_error"])
+    off = bench.bench_pack(100, True).numerics
+    assert off.energy_bookkeeping is False       # the bench's default, as LAMMPS

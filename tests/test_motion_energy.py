@@ -332,3 +332,45 @@ def test_guard_stops_two_floes_placed_through_each_other():
     with pytest.raises(tb.InstabilityError, match=r"overlaps.*max_overlap"):
         sim.advance(10)
     assert sim.step_count == 1
+
+
+@pytest.mark.parametrize("sphere", [False, True])
+def test_energy_bookkeeping_off_changes_no_trajectory(sphere):
+    # Numerics.energy_bookkeeping = False compiles the dissipation and drag
+    # work out of stage 1: the same state to the bit, the stored energy
+    # terms the same, the recorded ones NaN (and their fields never written).
+    from ticeboom.builder import Numerics
+    from ticeboom.packs import dense_pack
+    runs = []
+    for keep in (True, False):
+        sb = dense_pack(48, sphere=sphere, numerics=Numerics(dt=1e-3, energy_bookkeeping=keep))
+        sb.set_water(cd=0.05, vw=0.1, width=2.0, x_range=(-2.0, 2.0), dx=0.5)   # drag work too
+        sim = sb.build()
+        assert sim.energy_bookkeeping == keep
+        sim.advance(300, loads=False)
+        arrays, host = sim.full_state()
+        runs.append((arrays, sim.energy(), sim.rebuild_count))
+        sim.release()
+    (a0, e0, r0), (a1, e1, r1) = runs
+    recorded = {"body_e_damp", "body_e_slip", "body_e_drag", "body_e_drag_abs"}
+    assert r0 == r1 and set(a0) == set(a1)
+    for k in set(a0) - recorded:
+        assert np.array_equal(a0[k], a1[k]), k
+    for k in recorded:
+        assert np.all(a1[k] == 0.0) and np.any(a0[k] != 0.0), k
+    assert e0.damping > 0 and e0.slip > 0 and e0.drag_work != 0 and np.isfinite(e0.balance_error)
+    for f in ("damping", "slip", "drag_work", "balance_error", "residual"):
+        assert np.isnan(getattr(e1, f)), f
+    for f in ("kinetic_translation", "kinetic_rotation", "potential", "buoyancy",
+              "elastic_normal", "elastic_tangential"):
+        assert getattr(e1, f) == getattr(e0, f), f
+
+
+def test_energy_bookkeeping_must_be_a_bool():
+    from ticeboom.builder import Numerics
+    from ticeboom.errors import SceneError
+    sb = builder()
+    sb.numerics = Numerics(energy_bookkeeping="no")
+    sb.add_floes([[0.0, 0.0, 0.0]], R1, R2)
+    with pytest.raises(SceneError, match="numerics.energy_bookkeeping"):
+        sb.build()

@@ -12,7 +12,8 @@ threads), so that both see the same machine load; it is skipped with a note
 when `lmp` is not installed.
 
 `python -m ticeboom.bench profile KIND N STEPS SETTLE THREADS` times one
-case with Taichi's kernel profiler (stage 1 contacts, stage 2 motion, list
+case, one kernel launch per step (the profiler sees a fused launch of many
+steps as one kernel), with Taichi's kernel profiler (stage 1 contacts, stage 2 motion, list
 rebuild, load buffers) against the wall time of `advance` (the rest is the
 Python side: one kernel launch and a status read per step). KIND flume uses
 the quick rough flume (scenes/quick_rough.toml) with its prefilled floes.
@@ -43,27 +44,33 @@ DEFAULT_SETTLE = {"disk": 300, "sphere": 10000}   # spheres (1.3 kg) ring longer
 def _state_summary(sim) -> dict:
     e = sim.energy()
     x = sim.state()["x"]
+    err = e.balance_error
     return dict(z_mean=float(x[:, 2].mean()), ke_translation=e.kinetic_translation,
-                ke_rotation=e.kinetic_rotation, energy_balance_error=e.balance_error)
+                ke_rotation=e.kinetic_rotation,
+                energy_balance_error=None if err != err else err)      # NaN (not recorded): null
 
 
-def bench_pack(n: int, sphere: bool):
+def bench_pack(n: int, sphere: bool, energy: bool = False):
     """The bench's pack (packs.dense_pack at dt = 1 ms). Spheres run as
     LAMMPS' fix nve/sphere does, without an orientation
-    (Numerics.sphere_orientation = False: it enters no force)."""
+    (Numerics.sphere_orientation = False: it enters no force). Like LAMMPS,
+    both kinds record no dissipated energy unless `energy`
+    (Numerics.energy_bookkeeping; the forces are the same either way)."""
     from .builder import Numerics
     from .packs import dense_pack
-    return dense_pack(n, sphere=sphere, numerics=Numerics(dt=1e-3, sphere_orientation=not sphere))
+    return dense_pack(n, sphere=sphere, numerics=Numerics(dt=1e-3, sphere_orientation=not sphere,
+                                                          energy_bookkeeping=energy))
 
 
-def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int, repeat: int = 1) -> dict:
+def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int, repeat: int = 1,
+             energy: bool = False) -> dict:
     """One case in this process: build, first step, settle, then `repeat`
     consecutive timed runs of `steps` steps; the throughput is that of the
     fastest run (the least disturbed by other load on the machine)."""
     from . import init
     init("cpu", threads=threads)
     t0 = time.perf_counter()
-    sim = bench_pack(n, sphere).build()
+    sim = bench_pack(n, sphere, energy).build()
     t1 = time.perf_counter()
     sim.advance(1, loads=False)
     t2 = time.perf_counter()
@@ -76,7 +83,7 @@ def run_case(n: int, sphere: bool, steps: int, settle: int, threads: int, repeat
         runs.append(time.perf_counter() - t3)
     best = min(runs)
     return dict(kind="sphere" if sphere else "disk", bodies=n, threads=threads, steps=steps, settle=settle,
-                repeat=len(runs), build_s=t1 - t0, first_step_s=t2 - t1, step_us=1e6 * best / steps,
+                repeat=len(runs), energy_bookkeeping=energy, build_s=t1 - t0, first_step_s=t2 - t1, step_us=1e6 * best / steps,
                 floe_steps_per_s=n * steps / best, floe_steps_per_s_runs=[n * steps / t for t in runs],
                 rebuilds=sim.rebuild_count - r0, contacts=sim.contact_count(), **_state_summary(sim),
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
@@ -140,7 +147,11 @@ def _flume_sim():
 
 def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> dict:
     """Per-stage kernel time of `steps` steps against advance()'s wall time,
-    with and without the per-step load buffers (loads=True/False)."""
+    with and without the per-step load buffers (loads=True/False). The
+    steps run one launch per step (TICEBOOM_FUSED_STEPS=0, set here: this
+    is the profile's own process), since the profiler times a launch of
+    many steps (the fused and team steps) as one kernel, without stages."""
+    os.environ["TICEBOOM_FUSED_STEPS"] = "0"
     ti = _profile_init(threads)
     if kind == "flume":
         sim, n = _flume_sim()
@@ -149,7 +160,7 @@ def profile_case(kind: str, n: int, steps: int, settle: int, threads: int) -> di
         sim = bench_pack(n, kind == "sphere").build()
         loads = False
     sim.advance(max(1, settle), loads=loads)
-    res = dict(kind=kind, bodies=n, threads=threads, steps=steps, settle=settle)
+    res = dict(kind=kind, bodies=n, threads=threads, steps=steps, settle=settle, one_launch_per_step=True)
     for with_loads in ([True, False] if loads else [False, True]):
         ti.profiler.clear_kernel_profiler_info()
         r0 = sim.rebuild_count
@@ -177,7 +188,9 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
     (RUN_DIR/checkpoint.h5, written by `ticeboom run` with these overrides):
     `intervals` series intervals (advance + the driver's measurements) in a
     scratch folder, with numerics.reuse_distance = reuse. The checkpoint's
-    state is the same for every reuse distance (the shortcut starts afresh)."""
+    state is the same for every reuse distance (the shortcut starts afresh).
+    One launch per step, as in profile_case."""
+    os.environ["TICEBOOM_FUSED_STEPS"] = "0"
     import shutil
     import tempfile
     from pathlib import Path
@@ -294,8 +307,9 @@ def machine_info() -> dict:
                 python=platform.python_version(), taichi=".".join(map(str, taichi.__version__)))
 
 
-def _subprocess_case(kind, n, steps, settle, th, repeat=1, cold=False) -> dict:
-    cmd = [sys.executable, "-m", "ticeboom.bench", kind, str(n), str(steps), str(settle), str(th), str(repeat)]
+def _subprocess_case(kind, n, steps, settle, th, repeat=1, cold=False, energy=False) -> dict:
+    cmd = [sys.executable, "-m", "ticeboom.bench", kind, str(n), str(steps), str(settle), str(th), str(repeat),
+           str(int(energy))]
     env = os.environ | {"TI_LOG_LEVEL": "warn"} | ({"TI_OFFLINE_CACHE": "0", "TICEBOOM_KERNEL_CACHE": "0"} if cold else {})
     out = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if out.returncode != 0:
@@ -321,6 +335,7 @@ def main(args) -> int:
     steps, json_out = args.steps, args.json
     repeat = getattr(args, "repeat", 1) or 1
     cold = bool(getattr(args, "cold", False))
+    energy = bool(getattr(args, "energy_bookkeeping", False))
     kinds = list(args.kinds)
     settle = {k: (args.settle if args.settle is not None else DEFAULT_SETTLE[k]) for k in ("disk", "sphere")}
     lmp, note = lammps_note(getattr(args, "lammps", None))
@@ -330,7 +345,7 @@ def main(args) -> int:
         for th in args.threads:
             for kind in kinds:
                 try:
-                    row = _subprocess_case(kind, n, steps, settle[kind], th, repeat, cold)
+                    row = _subprocess_case(kind, n, steps, settle[kind], th, repeat, cold, energy)
                 except RuntimeError as e:
                     print(e, file=sys.stderr)
                     return 1
@@ -366,7 +381,7 @@ def main(args) -> int:
                             ke_translation_ticeboom=s["ke_translation"], ke_translation_lammps=lr["ke_translation"],
                             ke_rotation_ticeboom=s["ke_rotation"], ke_rotation_lammps=lr["ke_rotation"],
                             rebuilds_ticeboom=s["rebuilds"], neighbor_builds_lammps=lr["neighbor_builds"])
-    result = dict(machine=machine_info(), steps=steps, repeat=repeat, settle=settle,
+    result = dict(machine=machine_info(), steps=steps, repeat=repeat, settle=settle, energy_bookkeeping=energy,
                   offline_cache=("off (cold compile)" if cold or os.environ.get("TICEBOOM_KERNEL_CACHE", "1") == "0"
                                  else "on (first step may load cached kernels)"), cases=rows,
                   lammps=lrows if lmp else note,
@@ -375,6 +390,9 @@ def main(args) -> int:
                   notes=["floe-steps/s = bodies x timed steps / wall time of advance(steps, loads=False); "
                          "the fastest of `repeat` consecutive timed runs (LAMMPS: of as many `run` commands)",
                          "LAMMPS: same pack, law, dt, skin, settle and timed steps; gamma_n = eta/m_eff",
+                         "energy_bookkeeping false (the default, as LAMMPS): ticeboom records no dissipated "
+                         "energy (Numerics.energy_bookkeeping), which changes no force; --energy-bookkeeping "
+                         "times it on",
                          "the machine is shared: compare numbers of one run only"])
     if lmp is None:
         result["lammps_note"] = note
@@ -431,7 +449,7 @@ _USAGE = """usage (developer entry points; the user command is `ticeboom bench`)
   python -m ticeboom.bench profile-run SCENE RUN_DIR INTERVALS REUSE [REUSE ...] [--set KEY=VALUE ...]
   python -m ticeboom.bench profile KIND N STEPS SETTLE THREADS
   python -m ticeboom.bench scaling [THREADS ...]                     (default 1 2)
-  python -m ticeboom.bench KIND N STEPS SETTLE THREADS [REPEAT]     (KIND: disk | sphere)"""
+  python -m ticeboom.bench KIND N STEPS SETTLE THREADS [REPEAT [ENERGY]]   (KIND: disk | sphere; ENERGY 0 | 1)"""
 
 
 def _main(argv):
@@ -446,7 +464,7 @@ def _main(argv):
     if argv[0] == "scaling" and not all(a.isdigit() and int(a) > 0 for a in argv[1:]):
         sys.exit(f"scaling: thread counts are positive integers, got {argv[1:]}\n{_USAGE}")
     if argv[0] not in ("table", "profile", "profile-run", "scaling") and (argv[0] not in ("disk", "sphere")
-                                                                or len(argv) not in (5, 6)):
+                                                                or len(argv) not in (5, 6, 7)):
         sys.exit(_USAGE)
 
 
@@ -484,4 +502,5 @@ if __name__ == "__main__":
     else:
         kind, n, steps, settle, th = sys.argv[1:6]
         rep = int(sys.argv[6]) if len(sys.argv) > 6 else 1
-        print(json.dumps(run_case(int(n), kind == "sphere", int(steps), int(settle), int(th), rep)))
+        energy = len(sys.argv) > 7 and sys.argv[7] == "1"
+        print(json.dumps(run_case(int(n), kind == "sphere", int(steps), int(settle), int(th), rep, energy)))

@@ -61,6 +61,15 @@ class Numerics:
     nve/sphere does, and skips the quaternion update; the angular velocity
     is then that of the initial body frame. Must stay True where any body
     is a disk with R1 > 0 or a capsule.
+    energy_bookkeeping: record the energy dissipated by the dashpots,
+    Coulomb slip and tether dampers and the work of the water drag, per body
+    and step (Simulation.energy's damping, slip, drag_work and
+    balance_error). False compiles that out of stage 1, which changes no
+    force and no trajectory (the same state bit for bit) and saved 8-12 %
+    of a settled 4,000-sphere step on one thread (docs/performance.md);
+    energy() then reports those four terms as NaN (the stored terms are
+    still computed). A flume run always keeps it (its energy guard reads
+    the balance).
     """
     dt: float = 1e-3
     skin: float = 4e-3
@@ -74,6 +83,7 @@ class Numerics:
     check_stability: bool = True
     reuse_distance: float = 0.0
     sphere_orientation: bool = True
+    energy_bookkeeping: bool = True
 
 
 @dataclass(frozen=True)
@@ -413,8 +423,9 @@ class SceneBuilder:
         if not (np.isfinite(num.reuse_distance) and 0.0 <= num.reuse_distance <= 0.1 * num.skin):
             raise SceneError("numerics.reuse_distance", num.reuse_distance,
                              f"0 (off) to 0.1 x skin = {0.1 * num.skin:.3g} m")
-        if num.sphere_orientation is not True and num.sphere_orientation is not False:
-            raise SceneError("numerics.sphere_orientation", num.sphere_orientation, "True or False")
+        for nm in ("sphere_orientation", "energy_bookkeeping"):
+            if getattr(num, nm) is not True and getattr(num, nm) is not False:
+                raise SceneError(f"numerics.{nm}", getattr(num, nm), "True or False")
         if not num.sphere_orientation and not (np.all(B["kind"] == 0) and np.all(B["R1"] == 0.0)):
             raise SceneError("numerics.sphere_orientation", False,
                              "True unless every body is a sphere (R1 = 0): a disk's or capsule's "

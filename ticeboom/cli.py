@@ -186,6 +186,8 @@ def main(argv=None) -> int:
                    help="untimed steps before timing (default: disks 300, spheres 10000)")
     b.add_argument("--repeat", type=int, default=1, help="timed runs per case; the fastest counts (default 1)")
     b.add_argument("--cold", action="store_true", help="Taichi offline cache off: first step = full compile")
+    b.add_argument("--energy-bookkeeping", action="store_true",
+                   help="record the dissipated energy as runs do (default off, as LAMMPS: no force changes)")
     b.add_argument("--lammps", action=argparse.BooleanOptionalAction, default=None,
                    help="run the LAMMPS reference on the sphere pack (default: when `lmp` is installed)")
     b.set_defaults(func=_bench)

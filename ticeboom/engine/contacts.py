@@ -11,7 +11,8 @@ is one serial task (the fused step) or on a GPU (native atomics), and
 after the parallel loops of a multi-threaded CPU step (static_loads, in the
 serial stage 3), so that no thread waits on another's cache line (a bed
 under a thousand bodies was one shared row; runtime.serial_loads).
-Dissipated energies are accumulated per body, written as e = e + de: a
+Dissipated energies are accumulated per body (unless
+Numerics.energy_bookkeeping is False), written as e = e + de: a
 field's `+=` is an atomic operation in a parallel loop (for a float, a
 compare-and-swap loop), and each body's entries are written by its own task
 alone.
@@ -427,10 +428,15 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
         s.body_f_drag[i] = fd
         fs += fb + fd
         ts += tb + td
-        pw = (fd.dot(vi) + td.dot(wi)) * dt                # signed work of the drag
-        s.body_e_drag[i] = s.body_e_drag[i] + pw
-        s.body_e_drag_abs[i] = s.body_e_drag_abs[i] + ti.abs(pw)
+        if ti.static(s.energy_bookkeeping):
+            pw = (fd.dot(vi) + td.dot(wi)) * dt                # signed work of the drag
+            s.body_e_drag[i] = s.body_e_drag[i] + pw
+            s.body_e_drag_abs[i] = s.body_e_drag_abs[i] + ti.abs(pw)
     s.body_f_static[i] = fs
     s.body_t_static[i] = ts
-    s.body_e_damp[i] = s.body_e_damp[i] + e_damp
-    s.body_e_slip[i] = s.body_e_slip[i] + e_slip
+    if ti.static(s.energy_bookkeeping):
+        # without it (Numerics.energy_bookkeeping = False) nothing reads
+        # e_damp and e_slip, and the compiler drops their arithmetic
+        # (the slip loss, the dashpot power) from the pair loops
+        s.body_e_damp[i] = s.body_e_damp[i] + e_damp
+        s.body_e_slip[i] = s.body_e_slip[i] + e_slip

@@ -16,6 +16,7 @@ static bodies) are filled once; the state (positions, velocities,
 orientations, contact history) changes every step.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,6 +169,7 @@ class Simulation:
         self.exponential = num.rotation == RotationScheme.EXPONENTIAL
         self.edge_either = scene.contact.edge_rule == EdgeRule.EITHER
         self.contact_cache = bool(num.reuse_distance > 0)    # resting-pair shortcut compiled in
+        self.energy_bookkeeping = bool(num.energy_bookkeeping)  # dissipation and drag work recorded
         # per body, a bit mask of the planes within reach at the last list build
         # (neighbours.build_lists); with more planes than bits, every plane is checked
         self.plane_lists = bool(0 < self.n_planes <= 31)
@@ -1261,7 +1263,10 @@ class Simulation:
             elastic_tether=e_teth, exchanged=self._exchanged)
 
     def energy(self) -> EnergyReport:
-        """Energy terms and the balance error (see EnergyReport)."""
+        """Energy terms and the balance error (see EnergyReport). Built with
+        Numerics.energy_bookkeeping = False, damping, slip, drag_work,
+        balance_error and residual are NaN after the first step: they are
+        not recorded."""
         if self.step_count == 0:      # nothing evaluated yet: the initial state, no contacts counted
             e = dict(kinetic_translation=float(0.5 * np.sum(self.scene.mass * np.sum(self.scene.v ** 2, 1))),
                      kinetic_rotation=float(0.5 * np.sum(self.scene.inertia * self.scene.w ** 2)),
@@ -1282,6 +1287,9 @@ class Simulation:
         scale = diss + work_abs + self._ke_max
         err = abs(resid) / scale if scale > 0 else 0.0
         del e["drag_work_abs"]
+        if not self.energy_bookkeeping:       # not recorded (Numerics.energy_bookkeeping)
+            e.update(damping=math.nan, slip=math.nan, drag_work=math.nan)
+            err = resid = math.nan
         return EnergyReport(time=self.time - self.dt[None], balance_error=err, residual=resid, **e)
 
 
