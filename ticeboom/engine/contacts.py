@@ -2,7 +2,15 @@
 static bodies (narrow phase from geometry, law from contact_law).
 
 Body i evaluates the pairs (i, j > i) of its half list and stores, per slot,
-the force on i, both lever arms, the overlap and the tangential history.
+the force on i, the lever arms, the overlap and the tangential history.
+The pair forces and moments on each body are summed in integer fixed point
+(fix, pair_sum_scale), so that their sum does not depend on the order of
+its terms: body i adds its own pairs' share to body_f_pair[i] and, where j
+lies in the same task's range of bodies (all of them in the serial fused
+step, a team member's share in the team step), the reaction to
+body_f_pair[j]; stage 2 gathers the rest from the slots
+(motion.gather_forces). So the serial step, the team step on any number of
+threads and the parallel step give the same sums bit for bit.
 Its contacts with static segments and planes are summed into
 body_f_static / body_t_static and kept per slot; their reactions are summed
 into the static bodies' loads in integer fixed point, so loads are exact
@@ -30,6 +38,34 @@ from .kinds import BodyKind
 vec3 = ti.math.vec3
 EZ = vec3(0.0, 0.0, 1.0)
 LOAD_SCALE = 2.0 ** 40   # fixed point for static loads: 1 unit = 2^-40 N (or N m)
+
+
+def pair_sum_scale(kn, eta, mu_max, reach_max, lever_max) -> float:
+    """The power of two by which pair forces [N] and moments [N m] are
+    scaled to i64 for their sums (fix): the largest that keeps a sum of
+    PAIR_SUM_TERMS contributions below 2^62 when each is at the bound
+    (1 + mu) (k_n reach + eta 100 m/s) [N] times an arm of lever_max [m]
+    (overlaps up to the cores touching, a relative speed of twice the
+    default speed guard). It depends on the contact law and the bodies'
+    sizes only, not on the slots or guards a resumed run may change. For
+    the paper's floes and for the bench's spheres (k_n = 2000 N/m,
+    eta = 5.15 kg/s, mu up to 1) 2^43: a resolution of 1.1e-13 N, against
+    contact forces of 0.1-100 N."""
+    import math
+    fn = kn * reach_max + eta * 100.0
+    bound = PAIR_SUM_TERMS * (1.0 + mu_max) * fn * max(1.0, lever_max)
+    return 2.0 ** math.floor(62 - math.log2(max(bound, 1e-300)))
+
+
+PAIR_SUM_TERMS = 256      # pairs summed into one body, far above any packing's touching neighbours
+
+
+@ti.func
+def fix(v, scale):
+    """A force or moment in the fixed point of the pair sums (i64 per
+    component; truncation, so fix(-v) = -fix(v) and a pair's two shares
+    cancel exactly)."""
+    return ti.cast(v * scale, ti.i64)
 
 
 @ti.func
@@ -230,10 +266,14 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
 
 
 @ti.func
-def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
+def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, hi):
     """All forces on body i for this step except gravity (stage 1): contacts,
-    then water. With scatter (one serial task only), each pair's force and
-    moments are also added to both bodies' accumulators (motion.gather_forces)."""
+    then water. Body i belongs to the range lo <= i < hi of bodies that one
+    task evaluates in turn; each pair's share on i, and the reaction on j
+    where j < hi, go to their accumulators (body_f_pair, in fixed point);
+    what j cannot get that way is left in the slot for stage 2's gather
+    (motion.gather_forces; body_lo). With scatter (one serial task for all
+    bodies, lo = 0, hi = n), every reaction goes to its accumulator."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
@@ -250,6 +290,11 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
     e_slip = 0.0
     n_fresh = 0
     n_reused = 0
+    scale = s.pair_fix[None]
+    f_own = ti.Vector([0, 0, 0], ti.i64)        # i's share of its own pairs (fixed point)
+    t_own = ti.Vector([0, 0, 0], ti.i64)
+    if ti.static(not scatter):
+        s.body_lo[i] = lo
     for k in range(s.pair_count[i]):
         j = s.pair_j[i, k]
         xj = s.body_x[j]
@@ -291,11 +336,14 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
             s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
             m_i = (cp - xi).cross(f)
             m_j = -(cp - xj).cross(f)
+        f_own += fix(f, scale)
+        t_own += fix(m_i, scale)
         if ti.static(scatter):
-            s.body_f_pair[i] = s.body_f_pair[i] + f
-            s.body_t_pair[i] = s.body_t_pair[i] + m_i
-            s.body_f_pair[j] = s.body_f_pair[j] - f
-            s.body_t_pair[j] = s.body_t_pair[j] + m_j
+            s.body_f_pair[j] = s.body_f_pair[j] - fix(f, scale)
+            s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
+        elif j < hi:                                  # j is this task's too, later
+            s.body_f_pair[j] = s.body_f_pair[j] - fix(f, scale)
+            s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
         elif ti.static(s.spheres_only):               # what the gather alone reads
             s.pair_lever[i, k] = lever
         else:
@@ -304,6 +352,8 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template()):
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt
         e_slip += slip
+    s.body_f_pair[i] = s.body_f_pair[i] + f_own
+    s.body_t_pair[i] = s.body_t_pair[i] + t_own
     if ti.static(s.contact_cache):
         s.reuse_count[i, 0] = s.reuse_count[i, 0] + n_fresh
         s.reuse_count[i, 1] = s.reuse_count[i, 1] + n_reused

@@ -19,6 +19,7 @@ import taichi as ti
 
 from . import contact_law as law
 from . import quaternion as quat
+from .contacts import fix
 
 
 @ti.func
@@ -57,39 +58,36 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
 
 @ti.func
 def gather_forces(s: ti.template(), i, scatter: ti.template()):
-    """Total force and moment (world) on body i in a fixed order: reverse
-    pairs (by owner: all owners are below i), own pairs (by j), static
-    contacts, gravity. With scatter (the serial fused step), stage 1 has
-    already added the pairs in that very order (contacts.body_contacts:
-    body by body, each owner's share to its partner), so only the rest is
-    added here and the sums are the same to the bit; the accumulators are
-    emptied for the next step."""
-    f = ti.math.vec3(0.0)
-    t = ti.math.vec3(0.0)
-    if ti.static(scatter):
-        f = s.body_f_pair[i]
-        t = s.body_t_pair[i]
-        s.body_f_pair[i] = ti.math.vec3(0.0)
-        s.body_t_pair[i] = ti.math.vec3(0.0)
-    else:
+    """Total force and moment (world) on body i: the pair forces and moments
+    in fixed point (contacts.fix), whose sum is the same in any order, then
+    the static contacts and water (stage 1's sum), then gravity. Stage 1
+    left in body_f_pair[i] i's share of its own pairs and the reactions its
+    task could add itself; the reverse pairs whose owner lies before i's
+    task's range (o < body_lo[i]) are read here from the owner's slot.
+    With scatter (the serial fused step) there are none. The accumulators
+    are emptied for the next step."""
+    fi = s.body_f_pair[i]
+    mi = s.body_t_pair[i]
+    s.body_f_pair[i] = ti.Vector([0, 0, 0], ti.i64)
+    s.body_t_pair[i] = ti.Vector([0, 0, 0], ti.i64)
+    if ti.static(not scatter):
+        scale = s.pair_fix[None]
+        lo = s.body_lo[i]
         R2 = s.body_R2[i]
         for r in range(s.rev_count[i]):
             ref = s.rev_ref[i, r]
             o = ref // s.max_pairs
-            k = ref - o * s.max_pairs
-            fk = s.pair_force[o, k]
-            f -= fk
-            if ti.static(s.spheres_only):
-                t += law.sphere_moment(R2, s.pair_delta[o, k], s.pair_lever[o, k])
-            else:
-                t -= s.pair_arm_b[o, k].cross(fk)
-        for k in range(s.pair_count[i]):
-            fk = s.pair_force[i, k]
-            f += fk
-            if ti.static(s.spheres_only):
-                t += law.sphere_moment(R2, s.pair_delta[i, k], s.pair_lever[i, k])
-            else:
-                t += s.pair_arm_a[i, k].cross(fk)
+            if o < lo:
+                k = ref - o * s.max_pairs
+                fk = s.pair_force[o, k]
+                fi -= fix(fk, scale)
+                if ti.static(s.spheres_only):
+                    mi += fix(law.sphere_moment(R2, s.pair_delta[o, k], s.pair_lever[o, k]), scale)
+                else:          # as contacts.body_contacts forms the moment on j
+                    mi += fix(-s.pair_arm_b[o, k].cross(fk), scale)
+    unscale = s.pair_unfix[None]
+    f = ti.cast(fi, ti.f64) * unscale
+    t = ti.cast(mi, ti.f64) * unscale
     f += s.body_f_static[i]
     t += s.body_t_static[i]
     f += s.body_mass[i] * s.gravity[None]

@@ -298,9 +298,14 @@ class Simulation:
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
-        # pair forces and moments summed by stage 1 of the serial fused step
-        # (motion.gather_forces, scatter); empty between steps
-        self.body_f_pair, self.body_t_pair = V3(n), V3(n)
+        # the pair forces and moments on each body in fixed point
+        # (contacts.fix: 1 unit = 1 / pair_fix N or N m), as stage 1 adds
+        # them (motion.gather_forces adds the rest); empty between steps
+        self.body_f_pair = ti.Vector.field(3, i64, shape=n)
+        self.body_t_pair = ti.Vector.field(3, i64, shape=n)
+        self.pair_fix, self.pair_unfix = ti.field(f64, shape=()), ti.field(f64, shape=())
+        # the first body of the range that stage 1 evaluated body i in (contacts.body_contacts)
+        self.body_lo = ti.field(i32, shape=n)
         self.body_f_drag = V3(n)
         self.body_e_damp = ti.field(f64, shape=n)
         self.body_e_slip = ti.field(f64, shape=n)
@@ -397,6 +402,9 @@ class Simulation:
         self.kick[None] = 0.5
         self.max_speed[None] = num.max_speed
         self.max_overlap[None] = num.max_overlap
+        scale = contacts.pair_sum_scale(con.kn, con.eta, float(max(sc.mu_flat.max(), sc.mu_edge.max())),
+                                        2.0 * float(sc.R2.max()), float((sc.R1 + sc.R2).max()))
+        self.pair_fix[None], self.pair_unfix[None] = scale, 1.0 / scale
         self.gravity[None] = sc.gravity
         self.body_kind.from_numpy(sc.kind)
         self.body_material.from_numpy(sc.material)
@@ -491,16 +499,18 @@ class Simulation:
     _WARM_FIELDS = ("pair_warm", "old_warm")
     # absent from checkpoints of session 11 and before: every plane is checked until the next build
     _PLANE_FIELDS = ("body_planes",)
+    # (and, absent from checkpoints of session 14 and before, the fixed-point
+    # pair sums' scale, set from the scene at build)
     _TRANSIENT_FIELDS = ("body_sec_vx", "body_n", "body_vp", "body_wp", "drift_v", "v_lo", "v_hi", "since_build",
-                         "body_f_pair", "body_t_pair")
+                         "body_f_pair", "body_t_pair", "pair_fix", "pair_unfix")
     # a launch's own scratch (its return code, the team step's barrier,
-    # shares and counters), set at each launch, and the gather's moments,
-    # written and read within a step: not state, and shaped by the thread
+    # shares and counters), set at each launch, and the gather's moments and
+    # ranges (body_lo), written and read within a step: not state, and shaped by the thread
     # count (team_split), so left out of full_state and dropped from the
     # checkpoints of session 13, which a run on another thread count could
     # not resume
     _SCRATCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
-                      "team_wait", "pair_arm_b", "pair_lever")
+                      "team_wait", "pair_arm_b", "pair_lever", "body_lo")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
@@ -513,11 +523,15 @@ class Simulation:
     @ti.func
     def _stages_1_2(self, rec, parity, scatter: ti.template()):
         """Stages 1 and 2 of one step: two loops over the bodies, parallel
-        where called at a kernel's top level, serial inside a serial loop
-        (there, scatter: pair forces summed as stage 1 goes, not gathered)."""
+        where called at a kernel's top level (each body a range of its own),
+        serial inside a serial loop (there, scatter: one range, every
+        reaction summed as stage 1 goes, none gathered)."""
         for i in range(self.n):
             if self.body_active[i] == 1:
-                contacts.body_contacts(self, i, rec, parity, scatter)   # stage 1: contacts, tethers, water
+                lo, hi = i, i + 1
+                if ti.static(scatter):
+                    lo, hi = 0, self.n
+                contacts.body_contacts(self, i, rec, parity, scatter, lo, hi)   # stage 1: contacts, tethers, water
         for i in range(self.n):
             if self.body_active[i] == 1:
                 motion.move_body(self, i, scatter)                 # stage 2: integrate
@@ -612,28 +626,29 @@ class Simulation:
     @ti.func
     def _team_stage(self, k: ti.template(), w, rec, parity):
         """Member w's share of stage k (1: contacts, 2: motion): the bodies
-        team_split[k - 1, w] to team_split[k - 1, w + 1] - 1. Each body's results depend
-        on it alone (the pair forces are gathered in stage 2, not
-        scattered), hence not on the shares."""
+        team_split[k - 1, w] to team_split[k - 1, w + 1] - 1. In stage 1 the
+        member adds the reactions of its pairs within its share as it goes
+        and leaves the others for stage 2's gather; the pair sums are in
+        fixed point (contacts.fix), so they do not depend on the shares."""
         lo = self.team_split[k - 1, w]
         hi = self.team_split[k - 1, w + 1]
         for i in range(self.n):
             if i >= lo and i < hi and self.body_active[i] == 1:
                 if ti.static(k == 1):
-                    contacts.body_contacts(self, i, rec, parity, False)
+                    contacts.body_contacts(self, i, rec, parity, False, lo, hi)
                 else:
                     motion.move_body(self, i, False)
 
     @ti.func
     def _team_weight(self, k: ti.template(), i):
         """Work of body i in stage k, in rough units: stage 1 evaluates its
-        own pairs and static contacts, stage 2 gathers its pairs both ways."""
+        own pairs and static contacts, stage 2 integrates it."""
         wt = 0
         if self.body_active[i] == 1:
             if ti.static(k == 1):
                 wt = 2 + self.pair_count[i] + self.spair_count[i]
             else:
-                wt = 2 + self.pair_count[i] + self.rev_count[i]
+                wt = 2        # integrate it (the gather reads only pairs from another member's share)
         return wt
 
     @ti.func
@@ -1096,7 +1111,10 @@ class Simulation:
                 raise SceneError(f"checkpoint.{k}", a.shape,
                                  f"shape {shape}: a simulation built from the same scene")
         for k, f in fields.items():
-            f.from_numpy(arrays[k])
+            a = arrays[k]
+            if k in ("body_f_pair", "body_t_pair") and a.dtype != np.int64:   # f64 before session 15 (empty)
+                a = a.astype(np.int64)
+            f.from_numpy(a)
         self._update_derived()
         for k in self._HOST:
             setattr(self, k, host[k])
