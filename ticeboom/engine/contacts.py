@@ -336,18 +336,22 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
             s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
             m_i = (cp - xi).cross(f)
             m_j = -(cp - xj).cross(f)
-        f_own += fix(f, scale)
-        t_own += fix(m_i, scale)
-        if ti.static(scatter):
-            s.body_f_pair[j] = s.body_f_pair[j] - fix(f, scale)
-            s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
-        elif j < hi:                                  # j is this task's too, later
-            s.body_f_pair[j] = s.body_f_pair[j] - fix(f, scale)
-            s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
-        elif ti.static(s.spheres_only):               # what the gather alone reads
-            s.pair_lever[i, k] = lever
-        else:
-            s.pair_arm_b[i, k] = cp - xj
+        if delta > 0.0:                               # (apart, the pair adds zeros)
+            fk = fix(f, scale)
+            f_own += fk
+            t_own += fix(m_i, scale)
+            if ti.static(scatter):
+                s.body_f_pair[j] = s.body_f_pair[j] - fk
+                s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
+            elif j < hi:                              # j is this task's too, later
+                s.body_f_pair[j] = s.body_f_pair[j] - fk
+                s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
+        if ti.static(not scatter):
+            if j >= hi:                               # what the gather alone reads
+                if ti.static(s.spheres_only):
+                    s.pair_lever[i, k] = lever
+                else:
+                    s.pair_arm_b[i, k] = cp - xj
         s.pair_delta[i, k] = delta
         s.pair_ft[i, k] = ft
         e_damp += p_damp * dt
