@@ -197,3 +197,50 @@ def test_a_state_resumes_on_another_thread_count(tmp_path):
 def test_team_steps_stop_at_the_step_that_blows_up(tmp_path):
     msgs = [str(_team_run(tmp_path, mode, 3000, dt=0.06, check_dt=False)["message"]) for mode in ("always", "0")]
     assert msgs[0] == msgs[1] and "step " in msgs[0]
+
+
+_TEAM_SPHERES = r"""
+import sys
+import numpy as np
+import ticeboom
+ticeboom.init("cpu", threads=2)
+from ticeboom.builder import Numerics
+from ticeboom.packs import dense_pack
+sim = dense_pack(600, sphere=True, numerics=Numerics(dt=1e-3, sphere_orientation=False)).build()
+sim.advance(400, loads=False)
+arrays, host = sim.full_state()
+np.savez(sys.argv[1], team=sim.team, **arrays)
+"""
+
+
+def test_team_steps_of_spheres_give_the_run_of_one_launch_per_step(tmp_path):
+    # A scene of spheres keeps n x F_t per slot (contact_law.sphere_moment):
+    # the team's members scatter within their shares and gather the pairs
+    # whose owner lies in another share; one launch per step gathers all.
+    import os
+    import subprocess
+    import sys
+    runs = {}
+    for mode in ("always", "0"):
+        out = tmp_path / f"spheres_{mode}.npz"
+        subprocess.run([sys.executable, "-c", _TEAM_SPHERES, str(out)], check=True, timeout=600,
+                       env=dict(os.environ, TICEBOOM_TEAM=mode))
+        runs[mode] = dict(np.load(out))
+    team, one = runs["always"], runs["0"]
+    assert int(team["team"]) == 2 and int(one["team"]) == 0
+    assert np.abs(team["body_w"]).max() > 0.1 and (team["pair_delta"] > 0).sum() > 600
+    for k in team:
+        if k != "team":
+            assert np.array_equal(team[k], one[k]), k
+
+
+def test_pair_sum_scale_is_the_largest_safe_power_of_two():
+    # the fixed point of the pair sums: 256 terms at the force bound stay
+    # below 2^62, twice the scale would not; the paper's floes get 2^43
+    from ticeboom.engine.contacts import PAIR_SUM_TERMS, pair_sum_scale
+    kn, eta, mu, reach, lever = 2000.0, 5.15, 1.0, 0.015, 0.077
+    s = pair_sum_scale(kn, eta, mu, reach, lever)
+    assert s == 2.0 ** 43
+    bound = PAIR_SUM_TERMS * (1 + mu) * (kn * reach + eta * 100.0) * max(1.0, lever)
+    assert bound * s < 2.0 ** 62 <= 2 * bound * s
+    assert pair_sum_scale(2e8, eta, mu, reach, lever) < s            # stiffer: coarser, never overflowing
