@@ -30,6 +30,7 @@ Taichi's thread pool allow at all, to read the engine's own scaling against.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import resource
@@ -47,7 +48,7 @@ def _state_summary(sim) -> dict:
     err = e.balance_error
     return dict(z_mean=float(x[:, 2].mean()), ke_translation=e.kinetic_translation,
                 ke_rotation=e.kinetic_rotation,
-                energy_balance_error=None if err != err else err)      # NaN (not recorded): null
+                energy_balance_error=None if math.isnan(err) else err)      # not recorded: null
 
 
 def bench_pack(n: int, sphere: bool, energy: bool = False):

@@ -65,10 +65,10 @@ class Numerics:
     Coulomb slip and tether dampers and the work of the water drag, per body
     and step (Simulation.energy's damping, slip, drag_work and
     balance_error). False compiles that out of stage 1, which changes no
-    force and no trajectory (the same state bit for bit) and saved 8-12 %
+    force and no trajectory (the same state bit for bit) and saved 7-10 %
     of a settled 4,000-sphere step on one thread (docs/performance.md);
-    energy() then reports those four terms as NaN (the stored terms are
-    still computed). A flume run always keeps it (its energy guard reads
+    energy() then reports those terms, the balance error and its residual
+    as NaN (the stored terms are still computed). A flume run always keeps it (its energy guard reads
     the balance).
     """
     dt: float = 1e-3

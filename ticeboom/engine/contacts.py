@@ -25,6 +25,8 @@ field's `+=` is an atomic operation in a parallel loop (for a float, a
 compare-and-swap loop), and each body's entries are written by its own task
 alone.
 """
+import math
+
 import taichi as ti
 
 from . import contact_law as law
@@ -51,7 +53,6 @@ def pair_sum_scale(kn, eta, mu_max, reach_max, lever_max) -> float:
     the paper's floes and for the bench's spheres (k_n = 2000 N/m,
     eta = 5.15 kg/s, mu up to 1) 2^43: a resolution of 1.1e-13 N, against
     contact forces of 0.1-100 N."""
-    import math
     fn = kn * reach_max + eta * 100.0
     bound = PAIR_SUM_TERMS * (1.0 + mu_max) * fn * max(1.0, lever_max)
     return 2.0 ** math.floor(62 - math.log2(max(bound, 1e-300)))
@@ -340,10 +341,7 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
             fk = fix(f, scale)
             f_own += fk
             t_own += fix(m_i, scale)
-            if ti.static(scatter):
-                s.body_f_pair[j] = s.body_f_pair[j] - fk
-                s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
-            elif j < hi:                              # j is this task's too, later
+            if j < hi:                                # j is this task's too, later (scatter: hi = n)
                 s.body_f_pair[j] = s.body_f_pair[j] - fk
                 s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
         if ti.static(not scatter):
