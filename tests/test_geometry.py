@@ -1200,3 +1200,49 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
     assert np.abs(d[close]).max() < 1e-6
     if start != "random":                    # the warm path decides many poses the closed forms leave
         assert np.mean(new[:, 7] == 1) > 0.5             # measured: 0.65 (own, near)
+
+
+def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
+    # Where the warm Newton steps fail (here: none allowed, WARM_ITERS = 0),
+    # rim_warm brackets the arc of +-h/2 about the warm start and refines
+    # in it. What it certifies is the closest pair (the reference's squared
+    # distance), and from a start near the reference's angle it certifies
+    # most stacked poses, which before went to the closed forms and the
+    # full rim scan.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+    monkeypatch.setattr(geo, "WARM_ITERS", 0)
+
+    @ti.kernel
+    def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
+            cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+            warm: ti.types.ndarray(), out: ti.types.ndarray(), tol: ti.f64):
+        for i in range(Ra.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            ok, p, q, g, th = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], warm[i] - geo.WARM_OFFSET)
+            for k in ti.static(range(3)):
+                out[0, i, k] = p[k]
+                out[0, i, 3 + k] = q[k]
+                out[1, i, k] = rpa[k]
+                out[1, i, 3 + k] = rpb[k]
+            out[0, i, 6] = ok
+            out[1, i, 6] = geo.WARM_OFFSET + geo.rim_angle(rpa, a, an)
+
+    rng = np.random.default_rng(20261218)
+    m = 1000
+    ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    n = len(Ra)
+    out = np.zeros((2, n, 7))
+    run(ca, na, Ra, cb, nb, Rb, np.zeros(n), out, 1e-4)
+    warm = out[1, :, 6] + rng.uniform(-0.1, 0.1, n)
+    run(ca, na, Ra, cb, nb, Rb, warm, out, 1e-4)
+    new, ref = out
+    ok = new[:, 6] == 1
+    assert_same_squared_distances(new[ok], ref[ok])
+    fam = np.repeat([0, 1, 2], m)
+    assert np.mean(ok[fam == 0]) > 0.9 and np.mean(ok[fam == 1]) > 0.5   # measured: 1.0 and 0.62
+    assert not ok.all()                          # and it is not a blanket yes

@@ -421,15 +421,20 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
     """Shortcut of the rim searches from a warm start th0 (the rim angle of
     A's closest point at this pair's last evaluation, in
     perpendicular_basis(n)): Newton on dg/dtheta from th0 (at most
-    WARM_ITERS steps, none larger than h/2, none where g'' <= 0), and the
-    result is kept only if it converged (a step below WARM_STEP_TOL: the
-    error left is of the order of its square, 1e-14 rad, far below the
-    1e-9 m of SPEC's narrow phase) and is a fixed point of the two projections
-    (is_fixed_point): then it is the closest pair of the two disks, whatever
-    the full searches would do, so no bracket is needed. Where the floes
-    have moved little since, this holds for the rim-to-rim minima that
-    neither the closed forms nor rim_window take (the corners of the lens
-    of two stacked, slightly tilted floes). Returns (ok, p, q, g, theta)."""
+    WARM_ITERS steps, none larger than h/2, none where g'' <= 0). Where
+    that fails (a lens corner, where Newton from the face side overshoots),
+    the arc |theta - th0| <= h/2 is searched if the slopes at its ends
+    bracket a minimum, by safeguarded Newton (_refine_rim): the two ends and
+    a few steps, not the closed forms and a full rim scan. The result is
+    kept only if it converged (a step below WARM_STEP_TOL: the error left
+    is of the order of its square, 1e-14 rad, far below the 1e-9 m of
+    SPEC's narrow phase; or the bracketed refinement's 1e-13 rad) and is a
+    fixed point of the two projections (is_fixed_point): then it is the
+    closest pair of the two disks, whatever the full searches would do.
+    Where the floes have moved little since, this holds for the rim-to-rim
+    minima that neither the closed forms nor rim_window take (the corners
+    of the lens of two stacked, slightly tilted floes).
+    Returns (ok, p, q, g, theta)."""
     ok = 0
     p = c
     q = c
@@ -453,6 +458,19 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
         if ti.abs(step) < WARM_STEP_TOL:
             conv = 1
             break
+    if conv == 0:
+        # Newton left the arc or met g'' <= 0 (a lens corner, where the
+        # projection onto B passes from the face to the rim): bracket the
+        # arc |theta - th0| <= h/2 by the signs of g' at its ends and refine
+        # in it by safeguarded Newton, as rim_scan refines a sampled bracket
+        lo = th0 - half
+        hi = th0 + half
+        glo, dlo = _rim_eval(c, u, v, R, lo, cb, nb, Rb)
+        ghi, dhi = _rim_eval(c, u, v, R, hi, cb, nb, Rb)
+        if dlo < 0.0 and dhi > 0.0:
+            th, ct, st = _refine_rim(c, u, v, R, lo, hi, dlo, dhi, (lo * dhi - hi * dlo) / (dhi - dlo),
+                                     cb, nb, Rb)
+            conv = 1
     if conv == 1:
         p = c + R * (ct * u + st * v)
         q, e = point_disk(p, cb, nb, Rb)
