@@ -267,14 +267,19 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
 
 
 @ti.func
-def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, hi):
+def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, hi, keep):
     """All forces on body i for this step except gravity (stage 1): contacts,
     then water. Body i belongs to the range lo <= i < hi of bodies that one
     task evaluates in turn; each pair's share on i, and the reaction on j
     where j < hi, go to their accumulators (body_f_pair, in fixed point);
     what j cannot get that way is left in the slot for stage 2's gather
     (motion.gather_forces; body_lo). With scatter (one serial task for all
-    bodies, lo = 0, hi = n), every reaction goes to its accumulator."""
+    bodies, lo = 0, hi = n), every reaction goes to its accumulator.
+    keep = 1: also store each pair's force and lever arm in its slot for the
+    host (Simulation.contacts); a launch of many steps keeps them in its
+    last step only (nothing else reads them but the gather): a settled
+    4,000-sphere step on one thread took 712-774 us against 738-800
+    (docs/performance.md, session 16)."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
@@ -324,7 +329,8 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
                 slip = slip2
                 if ti.static(s.spheres_only):
                     lever = n.cross(ft)
-        s.pair_force[i, k] = f
+        if keep == 1 or j >= hi:                      # the host's, or the gather's
+            s.pair_force[i, k] = f
         # the moments on i and on j, as the gather forms them (motion.gather_forces)
         m_i = vec3(0.0)
         m_j = vec3(0.0)
@@ -334,7 +340,8 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
             m_i = law.sphere_moment(R2i, delta, lever)
             m_j = law.sphere_moment(s.body_R2[j], delta, lever)
         else:
-            s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
+            if keep == 1:
+                s.pair_arm_a[i, k] = cp - xi          # read by the host (Simulation.contacts)
             m_i = (cp - xi).cross(f)
             m_j = -(cp - xj).cross(f)
         if delta > 0.0:                               # (apart, the pair adds zeros)

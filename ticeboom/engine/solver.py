@@ -521,7 +521,7 @@ class Simulation:
 
     # ---------------------------------------------------------------- kernels
     @ti.func
-    def _stages_1_2(self, rec, parity, scatter: ti.template()):
+    def _stages_1_2(self, rec, parity, scatter: ti.template(), keep):
         """Stages 1 and 2 of one step: two loops over the bodies, parallel
         where called at a kernel's top level (each body a range of its own),
         serial inside a serial loop (there, scatter: one range, every
@@ -531,7 +531,7 @@ class Simulation:
                 lo, hi = i, i + 1
                 if ti.static(scatter):
                     lo, hi = 0, self.n
-                contacts.body_contacts(self, i, rec, parity, scatter, lo, hi)   # stage 1: contacts, tethers, water
+                contacts.body_contacts(self, i, rec, parity, scatter, lo, hi, keep)   # stage 1: contacts, tethers, water
         for i in range(self.n):
             if self.body_active[i] == 1:
                 motion.move_body(self, i, scatter)                 # stage 2: integrate
@@ -551,7 +551,7 @@ class Simulation:
     @ti.kernel
     def _step_kernel(self, rec: ti.i32, parity: ti.i32) -> ti.i32:
         self.status[None] = 0
-        self._stages_1_2(rec, parity, False)
+        self._stages_1_2(rec, parity, False, 1)
         ti.loop_config(serialize=True)
         for _ in range(1):                                # one serial task: its inner loops stay serial
             self._stage_3(rec, parity, False)
@@ -577,7 +577,7 @@ class Simulation:
                 rec = -1                                  # no load rows (advance(loads=False))
                 if rec0 >= 0:
                     rec = rec0 + done
-                self._stages_1_2(rec, parity, True)
+                self._stages_1_2(rec, parity, True, ti.select(done == nmax - 1, 1, 0))   # pair forces of the last step
                 self._stage_3(rec, parity, True)
                 st = self.status[None]
                 if ti.static(self.serial_rebuild):
@@ -624,7 +624,7 @@ class Simulation:
         return polls
 
     @ti.func
-    def _team_stage(self, k: ti.template(), w, rec, parity):
+    def _team_stage(self, k: ti.template(), w, rec, parity, keep):
         """Member w's share of stage k (1: contacts, 2: motion): the bodies
         team_split[k - 1, w] to team_split[k - 1, w + 1] - 1. In stage 1 the
         member adds the reactions of its pairs within its share as it goes
@@ -632,10 +632,10 @@ class Simulation:
         fixed point (contacts.fix), so they do not depend on the shares."""
         lo = self.team_split[k - 1, w]
         hi = self.team_split[k - 1, w + 1]
-        for i in range(self.n):
-            if i >= lo and i < hi and self.body_active[i] == 1:
+        for i in range(lo, hi):
+            if self.body_active[i] == 1:
                 if ti.static(k == 1):
-                    contacts.body_contacts(self, i, rec, parity, False, lo, hi)
+                    contacts.body_contacts(self, i, rec, parity, False, lo, hi, keep)
                 else:
                     motion.move_body(self, i, False)
 
@@ -734,10 +734,10 @@ class Simulation:
                     rec = -1                              # no load rows (advance(loads=False))
                     if rec0 >= 0:
                         rec = rec0 + done
-                    self._team_stage(1, w, rec, parity)
+                    self._team_stage(1, w, rec, parity, ti.select(done == nmax - 1, 1, 0))
                     g += 1
                     self.team_wait[w * LINE] = self._team_barrier(g)
-                    self._team_stage(2, w, rec, parity)
+                    self._team_stage(2, w, rec, parity, 0)
                     g += 1
                     self.team_wait[w * LINE + 1 + done % 2] = self._team_barrier(g)
                     if w == 0:
@@ -1072,9 +1072,18 @@ class Simulation:
         velocities, accelerations, contact lists and their tangential
         history, drag-section sums, water and plane settings, energy
         accumulators) as numpy arrays, and the host counters (step, time,
-        energy reference). restore() puts it back bit for bit."""
-        return ({k: f.to_numpy() for k, f in self._fields().items()},
-                {k: getattr(self, k) for k in self._HOST})
+        energy reference). restore() puts it back bit for bit.
+        The pair forces and arms kept for the host (contacts) are those of
+        the last step; a slot beyond its body's pair count is unused, and is
+        given as 0 there (a launch of many steps writes them in its last step
+        only: contacts.body_contacts), so the state does not depend on how
+        the steps were launched."""
+        arrays = {k: f.to_numpy() for k, f in self._fields().items()}
+        live = np.arange(self.max_pairs)[None, :] < arrays["pair_count"][:, None]
+        for k in ("pair_force", "pair_arm_a"):
+            if arrays[k].shape[:2] == live.shape:
+                arrays[k][~live] = 0.0
+        return arrays, {k: getattr(self, k) for k in self._HOST}
 
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
