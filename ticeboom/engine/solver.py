@@ -1152,7 +1152,9 @@ class Simulation:
         Body-body: pair_i, pair_j, pair_force (force on i from j [N]) and
         pair_point (contact point [m]). Static: static_body, static_id
         (index into static_names), static_force (force on the body [N]),
-        static_point. Plus drag (n, 3): the water drag force on each body [N]."""
+        static_point. Plus drag (n, 3): the water drag force on each body [N].
+        (After an InstabilityError, pair_force and pair_point may be those
+        of an earlier step: a launch of many steps stores them in its last.)"""
         dt = self.dt[None]
         x = self.body_x.to_numpy() - dt * self.body_v.to_numpy()     # positions at the force time
         cnt = self.pair_count.to_numpy()
