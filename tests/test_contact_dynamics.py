@@ -212,6 +212,35 @@ def test_spheres_without_orientation_move_as_with_it():
     assert k1 == pytest.approx(k0, rel=1e-3)
 
 
+def test_fixed_sphere_frames_other_than_the_world_move_alike():
+    # With Numerics.sphere_orientation = False a body whose frame is the
+    # world's skips the rotations of torque and spin (motion.fixed_identity).
+    # Frames turned at random must give the same motion, their body-frame
+    # spins the world's turned into each frame.
+    from scipy.spatial.transform import Rotation
+    from ticeboom.builder import Numerics
+    from ticeboom.packs import dense_pack
+    runs = []
+    q = Rotation.random(64, random_state=3).as_quat()[:, [3, 0, 1, 2]]
+    for turned in (False, True):
+        sim = dense_pack(64, sphere=True, numerics=Numerics(dt=5e-4, sphere_orientation=False)).build()
+        if turned:
+            arrays, host = sim.full_state()
+            arrays["body_q"] = q.copy()
+            sim.restore(arrays, host)
+        sim.advance(300, loads=False)
+        st = sim.state()
+        runs.append((st["x"], st["w"], st["q"]))
+        sim.release()
+    (x0, w0, q0), (x1, w1, q1) = runs
+    assert np.array_equal(q1, q)                         # the frames stay
+    assert np.abs(x0 - x1).max() < 1e-8
+    w1_world = Rotation.from_quat(q1[:, [1, 2, 3, 0]]).apply(w1)
+    wmax = np.abs(w0).max()
+    assert wmax > 1.0 and np.abs(w1_world - w0).max() < 1e-6 * wmax
+    assert np.abs(w1 - w0).max() > 0.1 * wmax            # the body frames differ
+
+
 def test_sphere_orientation_off_is_refused_for_disks():
     from ticeboom.errors import SceneError
     sb = builder(sphere_orientation=False)

@@ -95,13 +95,30 @@ def gather_forces(s: ti.template(), i, scatter: ti.template()):
 
 
 @ti.func
+def fixed_identity(s: ti.template(), q) -> ti.i32:
+    """1 where a scene of spheres keeps its frames fixed
+    (Numerics.sphere_orientation = False) and this body's is the world's
+    (q = 1 exactly): R(q) v = v there to the bit (quaternion.rotate with a
+    zero vector part), so the two rotations of a step are skipped (a
+    settled 4,000-sphere pack on one thread: docs/performance.md, session 16)."""
+    same = 0
+    if ti.static(s.spheres_only and not s.orientation):
+        if q[0] == 1.0 and q[1] == 0.0 and q[2] == 0.0 and q[3] == 0.0:
+            same = 1
+    return same
+
+
+@ti.func
 def predict(s: ti.template(), i):
     """Velocity and world angular velocity at the next force time, predicted
     from the half-step values and this step's accelerations:
     v^{n+1/2} + dt a^n / 2 and R(q^{n+1}) (w^{n+1/2} + dt alpha^n / 2)."""
     dt = s.dt[None]
     v = s.body_v[i] + 0.5 * dt * s.body_a[i]
-    w = quat.rotate(s.body_q[i], s.body_w[i] + 0.5 * dt * s.body_alpha[i])
+    q = s.body_q[i]
+    w = s.body_w[i] + 0.5 * dt * s.body_alpha[i]
+    if fixed_identity(s, q) == 0:
+        w = quat.rotate(q, w)
     return v, w
 
 
@@ -126,7 +143,10 @@ def move_body(s: ti.template(), i, scatter: ti.template()):
     s.body_x[i] = s.body_x[i] + dt * v        # not +=: that is an atomic in a parallel loop
     if ti.static(s.rotation):
         q = s.body_q[i]
-        w, al = walton_braun(s.body_w[i], quat.rotate_inv(q, t), s.body_inertia[i], dt, kick, s.isotropic)
+        t_body = t
+        if fixed_identity(s, q) == 0:
+            t_body = quat.rotate_inv(q, t)
+        w, al = walton_braun(s.body_w[i], t_body, s.body_inertia[i], dt, kick, s.isotropic)
         if s.body_roll_lock[i] == 1:        # held by its connections: no spin about its own axis
             w[2] = 0.0
             al[2] = 0.0
