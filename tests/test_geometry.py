@@ -1214,32 +1214,29 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
     monkeypatch.setattr(geo, "WARM_ITERS", 0)
 
     @ti.kernel
-    def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), Ra: ti.types.ndarray(),
-            cb: ti.types.ndarray(), nb: ti.types.ndarray(), Rb: ti.types.ndarray(),
+    def run(pose: ti.types.ndarray(), Ra: ti.types.ndarray(), Rb: ti.types.ndarray(),
             warm: ti.types.ndarray(), out: ti.types.ndarray(), tol: ti.f64):
         for i in range(Ra.shape[0]):
-            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
-            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
-            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
-            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            a, an, b, bn = ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0)
+            for m in ti.static(range(3)):       # pose rows: ca, na, cb, nb
+                a[m], an[m], b[m], bn[m] = pose[i, m], pose[i, 3 + m], pose[i, 6 + m], pose[i, 9 + m]
             rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             ok, p, q, g, th = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], warm[i] - geo.WARM_OFFSET)
-            for k in ti.static(range(3)):
-                out[0, i, k] = p[k]
-                out[0, i, 3 + k] = q[k]
-                out[1, i, k] = rpa[k]
-                out[1, i, 3 + k] = rpb[k]
+            for k in ti.static(range(3)):        # (p, q) of the warm path, (pa, pb) of the reference
+                out[0, i, k], out[0, i, 3 + k] = p[k], q[k]
+                out[1, i, k], out[1, i, 3 + k] = rpa[k], rpb[k]
             out[0, i, 6] = ok
             out[1, i, 6] = geo.WARM_OFFSET + geo.rim_angle(rpa, a, an)
 
     rng = np.random.default_rng(20261218)
     m = 1000
     ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
+    pose = np.concatenate([ca, na, cb, nb], axis=1)
     n = len(Ra)
     out = np.zeros((2, n, 7))
-    run(ca, na, Ra, cb, nb, Rb, np.zeros(n), out, 1e-4)
+    run(pose, Ra, Rb, np.zeros(n), out, 1e-4)
     warm = out[1, :, 6] + rng.uniform(-0.1, 0.1, n)
-    run(ca, na, Ra, cb, nb, Rb, warm, out, 1e-4)
+    run(pose, Ra, Rb, warm, out, 1e-4)
     new, ref = out
     ok = new[:, 6] == 1
     assert_same_squared_distances(new[ok], ref[ok])
