@@ -40,6 +40,7 @@ from .kinds import BodyKind
 vec3 = ti.math.vec3
 EZ = vec3(0.0, 0.0, 1.0)
 LOAD_SCALE = 2.0 ** 40   # fixed point for static loads: 1 unit = 2^-40 N (or N m)
+PAIR_SUM_TERMS = 256      # pairs summed into one body, far above any packing's touching neighbours
 
 
 def pair_sum_scale(kn, eta, mu_max, reach_max, lever_max) -> float:
@@ -56,9 +57,6 @@ def pair_sum_scale(kn, eta, mu_max, reach_max, lever_max) -> float:
     fn = kn * reach_max + eta * 100.0
     bound = PAIR_SUM_TERMS * (1.0 + mu_max) * fn * max(1.0, lever_max)
     return 2.0 ** math.floor(62 - math.log2(max(bound, 1e-300)))
-
-
-PAIR_SUM_TERMS = 256      # pairs summed into one body, far above any packing's touching neighbours
 
 
 @ti.func

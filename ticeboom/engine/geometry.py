@@ -465,8 +465,8 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
         # in it by safeguarded Newton, as rim_scan refines a sampled bracket
         lo = th0 - half
         hi = th0 + half
-        glo, dlo = _rim_eval(c, u, v, R, lo, cb, nb, Rb)
-        ghi, dhi = _rim_eval(c, u, v, R, hi, cb, nb, Rb)
+        _, dlo = _rim_eval(c, u, v, R, lo, cb, nb, Rb)          # (g, g'): only the slopes
+        _, dhi = _rim_eval(c, u, v, R, hi, cb, nb, Rb)
         if dlo < 0.0 and dhi > 0.0:
             th, ct, st = _refine_rim(c, u, v, R, lo, hi, dlo, dhi, (lo * dhi - hi * dlo) / (dhi - dlo),
                                      cb, nb, Rb)

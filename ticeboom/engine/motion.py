@@ -99,8 +99,9 @@ def fixed_identity(s: ti.template(), q) -> ti.i32:
     """1 where a scene of spheres keeps its frames fixed
     (Numerics.sphere_orientation = False) and this body's is the world's
     (q = 1 exactly): R(q) v = v there to the bit (quaternion.rotate with a
-    zero vector part), so the two rotations of a step are skipped (a
-    settled 4,000-sphere pack on one thread: docs/performance.md, session 16)."""
+    zero vector part), so the two rotations of a step are skipped (about
+    3 % of a settled 4,000-sphere step on one thread: docs/performance.md,
+    session 16)."""
     same = 0
     if ti.static(s.spheres_only and not s.orientation):
         if q[0] == 1.0 and q[1] == 0.0 and q[2] == 0.0 and q[3] == 0.0:
