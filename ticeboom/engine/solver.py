@@ -83,6 +83,26 @@ def read_launch_code(code: int) -> tuple[int, int, int]:
     return (code >> 5) & ((1 << 27) - 1), code & 31, code >> 32
 
 
+def slot_field(dtype, shape: tuple[int, int], comps: int = 0):
+    """A per-slot field (body i, slot k) of shape (n, M), scalar or of comps
+    components, laid out slot-major: slot k of every body in one run of
+    memory (element k n + i), where a row-major field keeps body i's M slots
+    together. A step reads and writes only the slots k < pair_count[i]
+    (about 5 of 32 on the bench's settled sphere pack), so slot-major these
+    are dense in memory and stream through the caches, where row-major they
+    are 5 of every 32 slots: the settled 16,000-sphere pack took 2,391-2,434
+    against 2,697-2,721 us a step on one thread, 1,408-1,559 against
+    1,619-1,778 on two (docs/performance.md, session 17). It is also the
+    layout a GPU reads coalesced, one thread per body. Indexing, to_numpy
+    and from_numpy are those of any field of that shape."""
+    f = ti.Vector.field(comps, dtype) if comps else ti.field(dtype)
+    if shape[0] > 1 and shape[1] > 1:
+        ti.root.dense(ti.j, shape[1]).dense(ti.i, shape[0]).place(f)
+    else:
+        ti.root.dense(ti.ij, shape).place(f)
+    return f
+
+
 @ti.data_oriented
 class Simulation:
     """A built scene on the device. Create it with SceneBuilder.build()."""
@@ -228,6 +248,7 @@ class Simulation:
         n, P, S, M, MS = self.n, max(self.n_planes, 1), max(self.n_segs, 1), self.max_pairs, self.max_spairs
         f64, i32, i64 = ti.f64, ti.i32, ti.i64
         V3 = lambda shape: ti.Vector.field(3, f64, shape=shape)  # noqa: E731
+        S3 = lambda shape: slot_field(f64, shape, 3)  # noqa: E731  (slot-major)
         # scalars (parameters that may change during a run are fields, not globals)
         for name in ("dt", "kn", "eta", "kt", "par_tol", "face_angle", "skin", "kick", "max_speed",
                      "max_overlap"):
@@ -309,10 +330,10 @@ class Simulation:
         self.body_f_drag = V3(n)
         self.body_e_damp = ti.field(f64, shape=n)
         self.body_e_slip = ti.field(f64, shape=n)
-        # pair lists (half lists, sorted) and their per-slot results
+        # pair lists (half lists, sorted) and their per-slot results, slot-major (slot_field)
         self.pair_count = ti.field(i32, shape=n)
-        self.pair_j = ti.field(i32, shape=(n, M))
-        self.pair_ft, self.pair_force = V3((n, M)), V3((n, M))
+        self.pair_j = slot_field(i32, (n, M))
+        self.pair_ft, self.pair_force = S3((n, M)), S3((n, M))
         # the pair's moments (contacts.body_contacts): lever arms from each
         # centre to the contact point, or in a scene of spheres n x F_t
         # alone (contact_law.sphere_moment), which stage 2 scales by each
@@ -320,20 +341,20 @@ class Simulation:
         # (motion.gather_forces) within the step, not stored by the serial
         # fused step, and are not state
         A = (1, 1) if self.spheres_only else (n, M)
-        self.pair_arm_a, self.pair_arm_b = V3(A), V3(A)
-        self.pair_lever = V3((n, M) if self.spheres_only else (1, 1))
+        self.pair_arm_a, self.pair_arm_b = S3(A), S3(A)
+        self.pair_lever = S3((n, M) if self.spheres_only else (1, 1))
         # fields this scene does not use (one element), whatever shape a checkpoint gives them
         self._unused = {"pair_arm_a"} if self.spheres_only else set()
-        self.pair_delta = ti.field(f64, shape=(n, M))
+        self.pair_delta = slot_field(f64, (n, M))
         self.rev_count = ti.field(i32, shape=n)
-        self.rev_ref = ti.field(i32, shape=(n, M))
+        self.rev_ref = slot_field(i32, (n, M))
         self.old_count = ti.field(i32, shape=n)
-        self.old_j = ti.field(i32, shape=(n, M))
-        self.old_ft = V3((n, M))
+        self.old_j = slot_field(i32, (n, M))
+        self.old_ft = S3((n, M))
         # per slot, the warm start of a disk pair's rim search (geometry.disk_disk_warm;
         # 0: none), carried with the pair like its history; none in a scene of spheres
         W = (1, 1) if self.spheres_only else (n, M)
-        self.pair_warm, self.old_warm = ti.field(f64, shape=W), ti.field(f64, shape=W)
+        self.pair_warm, self.old_warm = slot_field(f64, W), slot_field(f64, W)
         # resting-pair shortcut (Numerics.reuse_distance): per slot the closest
         # points in the two body frames, the pose of j relative to i they were
         # computed at (offset in i's frame, relative quaternion) and the epochs
@@ -341,22 +362,22 @@ class Simulation:
         # host moves it); per body the count of fresh and reused evaluations
         C = (n, M) if self.contact_cache else (1, 1)
         self.body_epoch = ti.field(i32, shape=n)
-        self.pair_pa, self.pair_pb, self.old_pa, self.old_pb = V3(C), V3(C), V3(C), V3(C)
-        self.pair_rel, self.old_rel = V3(C), V3(C)
-        self.pair_qr, self.old_qr = ti.Vector.field(4, f64, shape=C), ti.Vector.field(4, f64, shape=C)
-        self.pair_epa, self.pair_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
-        self.old_epa, self.old_epb = ti.field(i32, shape=C), ti.field(i32, shape=C)
+        self.pair_pa, self.pair_pb, self.old_pa, self.old_pb = S3(C), S3(C), S3(C), S3(C)
+        self.pair_rel, self.old_rel = S3(C), S3(C)
+        self.pair_qr, self.old_qr = slot_field(f64, C, 4), slot_field(f64, C, 4)
+        self.pair_epa, self.pair_epb = slot_field(i32, C), slot_field(i32, C)
+        self.old_epa, self.old_epb = slot_field(i32, C), slot_field(i32, C)
         self.reuse_count = ti.field(i64, shape=(n if self.contact_cache else 1, 2))
         self.reuse = ti.field(f64, shape=())
         # static segment slots and plane slots
         self.spair_count = ti.field(i32, shape=n)
-        self.spair_id = ti.field(i32, shape=(n, MS))
-        self.spair_ft = V3((n, MS))
-        self.spair_delta = ti.field(f64, shape=(n, MS))
+        self.spair_id = slot_field(i32, (n, MS))
+        self.spair_ft = S3((n, MS))
+        self.spair_delta = slot_field(f64, (n, MS))
         self.old_scount = ti.field(i32, shape=n)
-        self.old_sid = ti.field(i32, shape=(n, MS))
-        self.old_sft = V3((n, MS))
-        self.spair_force, self.spair_cp = V3((n, MS)), V3((n, MS))
+        self.old_sid = slot_field(i32, (n, MS))
+        self.old_sft = S3((n, MS))
+        self.spair_force, self.spair_cp = S3((n, MS)), S3((n, MS))
         self.plane_ft = V3((n, P))
         self.plane_delta = ti.field(f64, shape=(n, P))
         self.plane_force, self.plane_cp = V3((n, P)), V3((n, P))
