@@ -83,6 +83,22 @@ def read_launch_code(code: int) -> tuple[int, int, int]:
     return (code >> 5) & ((1 << 27) - 1), code & 31, code >> 32
 
 
+def record_fields(n: int, spec: dict) -> dict:
+    """Per-body fields (name: (dtype, components; 0 for a scalar)) placed
+    as one record per body: body i's values of all of them side by side in
+    memory (array of structures), where fields allocated apart are one
+    array each. Stage 1 reads a partner j's position, predicted motion, radii and
+    material once per pair, and the partners of a body lie in up to three
+    places of the body order (the same row, the next row, the next layer
+    of a pack), so in records a pair reads one or two cache lines of j
+    where apart it reads one per field: 4,000 settled spheres on one thread
+    took 572-594 us a step against 586-614, 16,000 took 2,150-2,286 against
+    2,304-2,491 (docs/performance.md, session 17)."""
+    fields = {name: (ti.Vector.field(c, dt) if c else ti.field(dt)) for name, (dt, c) in spec.items()}
+    ti.root.dense(ti.i, n).place(*fields.values())
+    return fields
+
+
 def slot_field(dtype, shape: tuple[int, int], comps: int = 0):
     """A per-slot field (body i, slot k) of shape (n, M), scalar or of comps
     components, laid out slot-major: slot k of every body in one run of
@@ -278,11 +294,15 @@ class Simulation:
         self.bad_body = ti.field(i32, shape=())
         self.overflow = ti.field(i32, shape=3)
         # static body data
-        self.body_kind = ti.field(i32, shape=n)
-        self.body_material = ti.field(i32, shape=n)
-        self.body_R1 = ti.field(f64, shape=n)
-        self.body_R2 = ti.field(f64, shape=n)
-        self.body_rho = ti.field(f64, shape=n)
+        # what stage 1 reads of a pair's partner j, one record per body (record_fields)
+        partner = dict(body_x=(f64, 3), body_vp=(f64, 3), body_wp=(f64, 3), body_R2=(f64, 0), body_rho=(f64, 0),
+                       body_material=(i32, 0))
+        if not self.spheres_only:
+            partner.update(body_n=(f64, 3), body_R1=(f64, 0), body_kind=(i32, 0))
+        for name, f in record_fields(n, partner).items():
+            setattr(self, name, f)
+        if self.spheres_only:            # no pair of spheres reads them (the centres are the closest points)
+            self.body_n, self.body_R1, self.body_kind = V3(n), ti.field(f64, shape=n), ti.field(i32, shape=n)
         self.body_mass = ti.field(f64, shape=n)
         self.body_inertia = V3(n)
         nm = len(self.scene.material_names)
@@ -309,21 +329,20 @@ class Simulation:
         self.col_start = ti.field(i32, shape=len(self._col_start))
         self.col_items = ti.field(i32, shape=len(self._col_items))
         # state
-        self.body_x, self.body_v, self.body_a = V3(n), V3(n), V3(n)
+        self.body_v, self.body_a = V3(n), V3(n)
         self.body_w, self.body_alpha = V3(n), V3(n)
         self.body_q = ti.Vector.field(4, f64, shape=n)
-        self.body_n = V3(n)              # world image of body +z, rotate(body_q, z): kept with body_q
-        # velocity and world angular velocity predicted at the next force time
-        # (motion.predict), kept with the state by stage 2: read once per pair
-        self.body_vp, self.body_wp = V3(n), V3(n)
+        # body_n (above): the world image of body +z, rotate(body_q, z), kept with body_q
+        # body_vp, body_wp (above): velocity and world angular velocity predicted at the
+        # next force time (motion.predict), kept with the state by stage 2: read once per pair
         self.body_x_ref = V3(n)
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
         # the pair forces and moments on each body in fixed point
         # (contacts.fix: 1 unit = 1 / pair_fix N or N m), as stage 1 adds
         # them (motion.gather_forces adds the rest); empty between steps
-        self.body_f_pair = ti.Vector.field(3, i64, shape=n)
-        self.body_t_pair = ti.Vector.field(3, i64, shape=n)
+        sums = record_fields(n, dict(body_f_pair=(i64, 3), body_t_pair=(i64, 3)))   # added to together
+        self.body_f_pair, self.body_t_pair = sums["body_f_pair"], sums["body_t_pair"]
         self.pair_fix, self.pair_unfix = ti.field(f64, shape=()), ti.field(f64, shape=())
         # the first body of the range that stage 1 evaluated body i in (contacts.body_contacts)
         self.body_lo = ti.field(i32, shape=n)
