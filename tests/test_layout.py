@@ -72,6 +72,9 @@ def test_simulation_fields_are_laid_out_for_the_step(sphere):
             f = getattr(sim, name)
             assert f.shape == (sim.n, m) and f.snode.parent().parent().shape == (m,), name
         partner = ["body_x", "body_vp", "body_wp", "body_R2", "body_rho", "body_material"]
+        planes = sim.plane_ft.shape[1]
+        for name in ("plane_ft", "plane_delta", "plane_force", "plane_cp"):
+            assert getattr(sim, name).snode.parent().parent().shape == (planes,), name
         if not sphere:
             partner += ["body_n", "body_R1", "body_kind"]
             assert sim.pair_warm.snode.parent().parent().shape == (m,)

@@ -388,7 +388,7 @@ class Simulation:
         self.old_epa, self.old_epb = slot_field(i32, C), slot_field(i32, C)
         self.reuse_count = ti.field(i64, shape=(n if self.contact_cache else 1, 2))
         self.reuse = ti.field(f64, shape=())
-        # static segment slots and plane slots
+        # static segment slots and plane slots, slot-major (slot_field)
         self.spair_count = ti.field(i32, shape=n)
         self.spair_id = slot_field(i32, (n, MS))
         self.spair_ft = S3((n, MS))
@@ -397,9 +397,9 @@ class Simulation:
         self.old_sid = slot_field(i32, (n, MS))
         self.old_sft = S3((n, MS))
         self.spair_force, self.spair_cp = S3((n, MS)), S3((n, MS))
-        self.plane_ft = V3((n, P))
-        self.plane_delta = ti.field(f64, shape=(n, P))
-        self.plane_force, self.plane_cp = V3((n, P)), V3((n, P))
+        self.plane_ft = S3((n, P))
+        self.plane_delta = slot_field(f64, (n, P))
+        self.plane_force, self.plane_cp = S3((n, P)), S3((n, P))
         # grid
         self.cell_count = ti.field(i32, shape=self.n_cells)
         self.cell_start = ti.field(i32, shape=self.n_cells + 1)
