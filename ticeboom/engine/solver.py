@@ -104,7 +104,8 @@ def slot_field(dtype, shape: tuple[int, int], comps: int = 0):
     components, laid out slot-major: slot k of every body in one run of
     memory (element k n + i), where a row-major field keeps body i's M slots
     together. A step reads and writes only the slots k < pair_count[i]
-    (about 5 of 32 on the bench's settled sphere pack), so slot-major these
+    (about 5 of 32 on the bench's settled sphere pack; of the plane slots,
+    those of the planes within reach), so slot-major these
     are dense in memory and stream through the caches, where row-major they
     are 5 of every 32 slots: the settled 16,000-sphere pack took 2,391-2,434
     against 2,697-2,721 us a step on one thread, 1,408-1,559 against
@@ -293,8 +294,9 @@ class Simulation:
         self.since_build = ti.field(i32, shape=())
         self.bad_body = ti.field(i32, shape=())
         self.overflow = ti.field(i32, shape=3)
-        # static body data
-        # what stage 1 reads of a pair's partner j, one record per body (record_fields)
+        # what stage 1 reads of a pair's partner j, one record per body
+        # (record_fields): position and predicted motion (state, kept by
+        # stage 2), radii and material (and a disk's axis, R1 and kind)
         partner = dict(body_x=(f64, 3), body_vp=(f64, 3), body_wp=(f64, 3), body_R2=(f64, 0), body_rho=(f64, 0),
                        body_material=(i32, 0))
         if not self.spheres_only:
@@ -303,6 +305,7 @@ class Simulation:
             setattr(self, name, f)
         if self.spheres_only:            # no pair of spheres reads them (the centres are the closest points)
             self.body_n, self.body_R1, self.body_kind = V3(n), ti.field(f64, shape=n), ti.field(i32, shape=n)
+        # static body data
         self.body_mass = ti.field(f64, shape=n)
         self.body_inertia = V3(n)
         nm = len(self.scene.material_names)
@@ -328,7 +331,7 @@ class Simulation:
         self.body_roll_lock = ti.field(i32, shape=n)
         self.col_start = ti.field(i32, shape=len(self._col_start))
         self.col_items = ti.field(i32, shape=len(self._col_items))
-        # state
+        # state (body_x: in the partner record above)
         self.body_v, self.body_a = V3(n), V3(n)
         self.body_w, self.body_alpha = V3(n), V3(n)
         self.body_q = ti.Vector.field(4, f64, shape=n)
