@@ -50,7 +50,9 @@ def test_slot_field_puts_the_slot_axis_outside_the_body_axis():
     assert f.snode.parent().parent().shape == (m,)
     assert row_major.snode.parent().parent().shape == ()
     # a field with one slot or one body keeps the plain layout
-    assert slot_field(ti.f64, (1, 1), 3).shape == (1, 1)
+    one = slot_field(ti.f64, (1, 1), 3)
+    assert one.shape == (1, 1)
+    assert one.snode.parent().parent().shape == ()
 
 
 def test_record_fields_share_one_cell_per_body():

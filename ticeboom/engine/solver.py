@@ -90,8 +90,9 @@ def record_fields(n: int, spec: dict) -> dict:
     array each. Stage 1 reads a partner j's position, predicted motion, radii and
     material once per pair, and the partners of a body lie in up to three
     places of the body order (the same row, the next row, the next layer
-    of a pack), so in records a pair reads one or two cache lines of j
-    where apart it reads one per field: 4,000 settled spheres on one thread
+    of a pack), so in records a pair reads the 96 bytes of a sphere's
+    record (136 of a disk's: two or three cache lines) where apart it
+    reads one line per field: 4,000 settled spheres on one thread
     took 572-594 us a step against 586-614, 16,000 took 2,150-2,286 against
     2,304-2,491 (docs/performance.md, session 17)."""
     fields = {name: (ti.Vector.field(c, dt) if c else ti.field(dt)) for name, (dt, c) in spec.items()}
@@ -344,8 +345,8 @@ class Simulation:
         # the pair forces and moments on each body in fixed point
         # (contacts.fix: 1 unit = 1 / pair_fix N or N m), as stage 1 adds
         # them (motion.gather_forces adds the rest); empty between steps
-        sums = record_fields(n, dict(body_f_pair=(i64, 3), body_t_pair=(i64, 3)))   # added to together
-        self.body_f_pair, self.body_t_pair = sums["body_f_pair"], sums["body_t_pair"]
+        for name, f in record_fields(n, dict(body_f_pair=(i64, 3), body_t_pair=(i64, 3))).items():
+            setattr(self, name, f)          # one record: stage 1 adds to both together
         self.pair_fix, self.pair_unfix = ti.field(f64, shape=()), ti.field(f64, shape=())
         # the first body of the range that stage 1 evaluated body i in (contacts.body_contacts)
         self.body_lo = ti.field(i32, shape=n)
