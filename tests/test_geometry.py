@@ -1162,37 +1162,43 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
             an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
             b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
-            pa, pb, face, pc, sn, gc, w = geo.disk_disk_warm(a, an, Ra[i], b, bn, Rb[i], tol, warm[i])
+            w0 = ti.math.vec2(warm[i, 0], warm[i, 1])
+            pa, pb, face, pc, sn, gc, w = geo.disk_disk_warm(a, an, Ra[i], b, bn, Rb[i], tol, w0)
             rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             for k in ti.static(range(3)):
                 out[0, i, k] = pa[k]
                 out[0, i, 3 + k] = pb[k]
                 out[1, i, k] = rpa[k]
                 out[1, i, 3 + k] = rpb[k]
-            out[0, i, 6] = w
-            out[1, i, 6] = geo.WARM_OFFSET + geo.rim_angle(rpa, a, an)
+            rw = geo.rim_direction(rpa, a, an)
+            out[0, i, 6], out[0, i, 8] = w[0], w[1]
+            out[1, i, 6], out[1, i, 8] = rw[0], rw[1]
             out[1, i, 7] = geo.on_rim(rpa, a, Ra[i])
             va, p1, q1, g1 = geo.rim_over_face(a, an, Ra[i], b, bn, Rb[i])
             vb, p2, q2, g2 = geo.rim_over_face(b, bn, Rb[i], a, an, Ra[i])
-            ok, p3, q3, g3, th = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], warm[i] - geo.WARM_OFFSET)
+            ok = 0
+            if geo.has_warm(w0):
+                ok, p3, q3, g3, w3 = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], w0)
             out[0, i, 7] = 2 * (va + vb) + ok       # 1: the warm path decided this pose
 
     rng = np.random.default_rng(20261215)
     m = 1000
     ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
     n = len(Ra)
-    out = np.zeros((2, n, 8))
-    run(ca, na, Ra, cb, nb, Rb, np.zeros(n), out, 1e-4)          # cold: the reference's own angles
-    own = out[1, :, 6].copy()
-    warm = {"own": own, "near": own + rng.uniform(-0.1, 0.1, n),
-            "random": geo.WARM_OFFSET + rng.uniform(-np.pi, np.pi, n)}[start]
+    out = np.zeros((2, n, 9))
+    run(ca, na, Ra, cb, nb, Rb, np.zeros((n, 2)), out, 1e-4)          # cold: the reference's own directions
+    own = np.angle(out[1, :, 6] + 1j * out[1, :, 8])
+    th = {"own": own, "near": own + rng.uniform(-0.1, 0.1, n), "random": rng.uniform(-np.pi, np.pi, n)}[start]
+    warm = np.stack([np.cos(th), np.sin(th)], axis=1)
     run(ca, na, Ra, cb, nb, Rb, warm, out, 1e-4)
     new, ref = out
     g_ref = assert_same_squared_distances(new, ref)
-    # the warm start handed on: where the search ran and A's point is on its rim, its angle
-    handed = (new[:, 6] != warm) & (new[:, 6] != 0.0)
+    # the warm start handed on: where the search ran and A's point is on its rim, its direction
+    w_new = new[:, 6] + 1j * new[:, 8]
+    handed = (w_new != warm[:, 0] + 1j * warm[:, 1]) & (w_new != 0.0)
     assert handed.sum() > 0.2 * n
-    d = np.angle(np.exp(1j * (new[handed, 6] - ref[handed, 6])))
+    assert np.allclose(np.abs(w_new[handed]), 1.0, rtol=0, atol=1e-15)     # unit directions
+    d = np.angle(w_new[handed] / (ref[handed, 6] + 1j * ref[handed, 8]))
     # a unique minimiser: not intersecting cores, and not parallel faces
     # (a region is closest, and a warm start may be certified anywhere in it)
     parallel = np.linalg.norm(np.cross(na, nb), axis=1) < 1e-6
@@ -1221,12 +1227,13 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
             for m in ti.static(range(3)):       # pose rows: ca, na, cb, nb
                 a[m], an[m], b[m], bn[m] = pose[i, m], pose[i, 3 + m], pose[i, 6 + m], pose[i, 9 + m]
             rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
-            ok, p, q, g, th = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], warm[i] - geo.WARM_OFFSET)
+            ok, p, q, g, w = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], geo.warm_from_angle(warm[i]))
             for k in ti.static(range(3)):        # (p, q) of the warm path, (pa, pb) of the reference
                 out[0, i, k], out[0, i, 3 + k] = p[k], q[k]
                 out[1, i, k], out[1, i, 3 + k] = rpa[k], rpb[k]
             out[0, i, 6] = ok
-            out[1, i, 6] = geo.WARM_OFFSET + geo.rim_angle(rpa, a, an)
+            rw = geo.rim_direction(rpa, a, an)
+            out[1, i, 6] = ti.atan2(rw[1], rw[0])
 
     rng = np.random.default_rng(20261218)
     m = 1000
@@ -1243,3 +1250,28 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
     fam = np.repeat([0, 1, 2], m)
     assert np.mean(ok[fam == 0]) > 0.9 and np.mean(ok[fam == 1]) > 0.5   # measured: 1.0 and 0.62
     assert not ok.all()                          # and it is not a blanket yes
+
+
+def test_checkpoint_warm_angles_become_rim_directions(probe):
+    # A checkpoint of session 17 and before kept each warm start as
+    # 8 + the rim angle (0: none); restore() turns it into the rim direction
+    # (cos, sin) kept since, so such a run resumes with its warm starts.
+    from ticeboom.bench import bench_pack
+    from ticeboom.engine.solver import warm_directions
+    w = warm_directions(np.array([[0.0, 8.0], [8.0 + np.pi / 2, 7.0]]))
+    assert np.array_equal(w[0, 0], [0.0, 0.0])
+    assert np.allclose(w[0, 1], [1.0, 0.0], atol=1e-15) and np.allclose(w[1, 0], [0.0, 1.0], atol=1e-15)
+    assert np.allclose(w[1, 1], [np.cos(-1.0), np.sin(-1.0)], atol=1e-15)
+    sim = bench_pack(64, sphere=False).build()
+    sim.advance(30, loads=False)
+    arrays, host = sim.full_state()
+    warm = arrays["pair_warm"]
+    has = np.linalg.norm(warm, axis=-1) > 0.5
+    assert has.sum() > 10                            # the pack's rim searches left warm starts
+    old = dict(arrays)
+    old["pair_warm"] = np.where(has, 8.0 + np.arctan2(warm[..., 1], warm[..., 0]), 0.0)
+    old["old_warm"] = np.zeros(warm.shape[:2])
+    sim.restore(old, host)
+    back = sim.pair_warm.to_numpy()
+    assert np.allclose(back, warm, rtol=0, atol=1e-15) and np.array_equal(back[~has], warm[~has])
+    assert np.array_equal(sim.old_warm.to_numpy(), np.zeros_like(warm))

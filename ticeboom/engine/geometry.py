@@ -46,13 +46,25 @@ RIM_ITERS = 100      # refinement cap on a rim
 SEG_ITERS = 100      # along a segment (slopes can be nearly flat over a face)
 EDGE_FRAC = 1.0 - 1e-9
 FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair (is_fixed_point)
-# warm start of a disk pair's rim search (disk_disk_warm): WARM_OFFSET + the
-# rim angle of A's closest point in perpendicular_basis(n_A) [rad]; 0: none
-WARM_NONE = 0.0
-WARM_OFFSET = 8.0
+# warm start of a disk pair's rim search (disk_disk_warm): the rim direction
+# (cos, sin) of A's closest point in perpendicular_basis(n_A); (0, 0): none
 WARM_ITERS = 8       # Newton steps from a warm start before the full search takes over
 WARM_STEP_TOL = 1e-7   # rad: a warm Newton step this small ends the search (rim_warm)
+WARM_CERTIFY_STEP = 1e-4   # rad: after a first warm step this small, its point is tested for the certificate (rim_warm)
 SMALL_TURN = 1e-2    # rad: a smaller change of a rim angle turns its cos, sin by polynomials (turn_to)
+vec2 = ti.math.vec2
+
+
+@ti.func
+def warm_none():
+    """The warm start of a pair with none (disk_disk_warm)."""
+    return vec2(0.0, 0.0)
+
+
+@ti.func
+def has_warm(w) -> ti.i32:
+    """1 if w is a warm start (a unit rim direction), 0 for warm_none()."""
+    return w.norm_sqr() > 0.5
 
 
 @ti.func
@@ -72,12 +84,13 @@ def point_disk(p, c, n, R):
     to p, and 1 if it lies on the rim."""
     d = p - c
     t = d - d.dot(n) * n
-    tl = t.norm()
+    t2 = t.norm_sqr()
     q = c + t
-    if tl > R:
-        q = c + t * (R / tl)
+    if t2 > R * R:
+        q = c + t * (R / ti.sqrt(t2))
     edge = 0
-    if tl >= R * EDGE_FRAC:
+    r = R * EDGE_FRAC
+    if t2 >= r * r:
         edge = 1
     return q, edge
 
@@ -195,11 +208,12 @@ def _disk_residual(w, n, R, d):
     J = (R/|t|) (I - n n^T - t^ t^T)."""
     z = w.dot(n)
     t = w - z * n
-    tl = t.norm()
+    t2 = t.norm_sqr()
     dn = n.dot(d)
     r = z * n
     h = dn * dn
-    if tl > R:
+    if t2 > R * R:
+        tl = ti.sqrt(t2)
         k = R / tl
         r = r + (1.0 - k) * t
         dt = t.dot(d) / tl
@@ -409,42 +423,75 @@ def rim_window(c, n, R, cb, nb, Rb):
 
 
 @ti.func
-def rim_angle(p, c, n):
-    """Angle of the point p about the centre c in perpendicular_basis(n) [rad]."""
+def rim_direction(p, c, n):
+    """Direction (cos, sin) of the point p about the centre c in
+    perpendicular_basis(n): the warm start of a rim search
+    (disk_disk_warm); warm_none() where p is the centre (a disk of radius 0)."""
     u, v = perpendicular_basis(n)
     d = p - c
-    return ti.atan2(d.dot(v), d.dot(u))
+    w = vec2(d.dot(u), d.dot(v))
+    return w / ti.max(w.norm(), 1e-300)
 
 
 @ti.func
-def rim_warm(c, n, R, cb, nb, Rb, th0):
-    """Shortcut of the rim searches from a warm start th0 (the rim angle of
-    A's closest point at this pair's last evaluation, in
-    perpendicular_basis(n)): Newton on dg/dtheta from th0 (at most
-    WARM_ITERS steps, none larger than h/2, none where g'' <= 0). Where
-    that fails (a lens corner, where Newton from the face side overshoots),
-    the arc |theta - th0| <= h/2 is searched if the slopes at its ends
-    bracket a minimum, by safeguarded Newton (_refine_rim): the two ends and
-    a few steps, not the closed forms and a full rim scan. The result is
-    kept only if it converged (a step below WARM_STEP_TOL: the error left
-    is of the order of its square, 1e-14 rad, far below the 1e-9 m of
-    SPEC's narrow phase; or the bracketed refinement's 1e-13 rad) and is a
-    fixed point of the two projections (is_fixed_point): then it is the
-    closest pair of the two disks, whatever the full searches would do.
-    Where the floes have moved little since, this holds for the rim-to-rim
-    minima that neither the closed forms nor rim_window take (the corners
-    of the lens of two stacked, slightly tilted floes).
-    Returns (ok, p, q, g, theta)."""
+def warm_from_angle(th):
+    """The warm start at the rim angle th [rad] in perpendicular_basis(n)."""
+    return vec2(ti.cos(th), ti.sin(th))
+
+
+@ti.func
+def rim_warm(c, n, R, cb, nb, Rb, w0):
+    """Shortcut of the rim searches from a warm start w0 = (cos th0, sin th0),
+    th0 the rim angle of A's closest point at this pair's last evaluation,
+    in perpendicular_basis(n). The search runs in that basis turned by th0
+    (its first axis points at the warm start), in the angle phi from it, so
+    it starts at phi = 0 without a cosine or a sine (a warm start kept as
+    an angle cost them, and an atan2 to hand it on: 3-5 % of a settled
+    4,000-disk step, docs/performance.md, session 18): Newton on dg/dphi
+    from 0 (at most WARM_ITERS steps, none larger than h/2, none where
+    g'' <= 0). After the first step, if it was below WARM_CERTIFY_STEP, its
+    point is tested for the certificate at once (below): where the floes
+    moved little since the last step it holds there, and the second
+    evaluation, which only confirmed the convergence, is saved (the warm
+    search took 111-112 against 130-139 ns a pair on that pack's warm
+    pairs). Where that fails (a lens corner,
+    where Newton from the face side overshoots), the arc |phi| <= h/2 is
+    searched if the slopes at its ends bracket a minimum, by safeguarded
+    Newton (_refine_rim): the two ends and a few steps, not the closed forms
+    and a full rim scan. The result is kept only if it converged (a step
+    below WARM_STEP_TOL: the error left is of the order of its square,
+    1e-14 rad, far below the 1e-9 m of SPEC's narrow phase; or the
+    bracketed refinement's 1e-13 rad) and is a fixed point of the two
+    projections (is_fixed_point): then it is the closest pair of the two
+    disks, whatever the full searches would do. Where the floes have moved
+    little since, this holds for the rim-to-rim minima that neither the
+    closed forms nor rim_window take (the corners of the lens of two
+    stacked, slightly tilted floes).
+    What the certificate accepts after one step is the closest pair to the
+    certificate's own bound (see is_fixed_point; its squared distance is
+    the reference's to 1e-12, tests/test_geometry.py); its point lies off
+    the converged one by about the square of that step (quadratic
+    convergence: under 1e-8 rad, 6e-10 m on the paper's floes, within
+    SPEC's 1e-9 m). Measured on the warm pairs of the bench's settled
+    4,000-disk pack: at most 1.1e-10 m, median 3e-13 m, the squared
+    distances the same to 9e-13 relative, and the same 8,758 of 8,947
+    pairs certified.
+    Returns (ok, p, q, g, w): w the rim direction of p in
+    perpendicular_basis(n), rescaled to unit length (one Newton step of
+    1/sqrt), so that a warm start carried over many steps does not drift
+    off the circle."""
     ok = 0
     p = c
     q = c
     g = 1e300
-    th = th0
-    u, v = perpendicular_basis(n)
+    u0, v0 = perpendicular_basis(n)
+    u = w0[0] * u0 + w0[1] * v0            # the basis turned by th0: phi = 0 at the warm start
+    v = w0[0] * v0 - w0[1] * u0
     half = math.pi / RIM_SAMPLES
     conv = 0
-    ct = ti.cos(th)
-    st = ti.sin(th)
+    th = 0.0
+    ct = 1.0
+    st = 0.0
     for it in range(WARM_ITERS):
         g, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
         if not dd > 0.0:
@@ -458,26 +505,36 @@ def rim_warm(c, n, R, cb, nb, Rb, th0):
         if ti.abs(step) < WARM_STEP_TOL:
             conv = 1
             break
+        if it == 0 and ti.abs(step) < WARM_CERTIFY_STEP:
+            p = c + R * (ct * u + st * v)
+            q, e = point_disk(p, cb, nb, Rb)
+            if is_fixed_point(p, q, c, n, R):
+                conv = 2
+                break
     if conv == 0:
         # Newton left the arc or met g'' <= 0 (a lens corner, where the
         # projection onto B passes from the face to the rim): bracket the
-        # arc |theta - th0| <= h/2 by the signs of g' at its ends and refine
-        # in it by safeguarded Newton, as rim_scan refines a sampled bracket
-        lo = th0 - half
-        hi = th0 + half
+        # arc |phi| <= h/2 by the signs of g' at its ends and refine in it
+        # by safeguarded Newton, as rim_scan refines a sampled bracket
+        lo = -half
+        hi = half
         _, dlo = _rim_eval(c, u, v, R, lo, cb, nb, Rb)          # (g, g'): only the slopes
         _, dhi = _rim_eval(c, u, v, R, hi, cb, nb, Rb)
         if dlo < 0.0 and dhi > 0.0:
             th, ct, st = _refine_rim(c, u, v, R, lo, hi, dlo, dhi, (lo * dhi - hi * dlo) / (dhi - dlo),
                                      cb, nb, Rb)
             conv = 1
-    if conv == 1:
+    if conv == 2:
+        ok = 1
+        g = (p - q).norm_sqr()
+    elif conv == 1:
         p = c + R * (ct * u + st * v)
         q, e = point_disk(p, cb, nb, Rb)
         if is_fixed_point(p, q, c, n, R):
             ok = 1
             g = (p - q).norm_sqr()
-    return ok, p, q, g, th
+    w = vec2(w0[0] * ct - w0[1] * st, w0[1] * ct + w0[0] * st)      # th0 + phi
+    return ok, p, q, g, w * (1.5 - 0.5 * w.norm_sqr())
 
 
 @ti.func
@@ -509,7 +566,8 @@ def is_fixed_point(p, q, c, n, R) -> ti.i32:
     on the same pair."""
     pp, e = point_disk(q, c, n, R)
     ok = 0
-    if (pp - p).norm() <= FIXED_POINT_TOL * R:
+    tol = FIXED_POINT_TOL * R
+    if (pp - p).norm_sqr() <= tol * tol:
         ok = 1
     return ok
 
@@ -545,7 +603,7 @@ def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
 @ti.func
 def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
     """disk_disk_warm without a warm start."""
-    pa, pb, face, pc, sn, gap_c, warm = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, WARM_NONE)
+    pa, pb, face, pc, sn, gap_c, warm = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm_none())
     return pa, pb, face, pc, sn, gap_c
 
 
@@ -582,7 +640,7 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
       started from the direction to the other disk;
     - the refinement of a bracketed minimum is safeguarded Newton
       (_refine_rim), which finds the root the Illinois steps found to 1e-13 rad;
-    - with a warm start (warm = WARM_OFFSET + the rim angle of A's closest
+    - with a warm start (warm = the rim direction (cos, sin) of A's closest
       point at the pair's last evaluation, kept per pair slot), A's rim is
       searched near it first (rim_warm), before the closed forms: where the
       fixed-point certificate proves the result the closest pair, nothing
@@ -593,7 +651,7 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
       start, so the next step tries the closed forms first.
     Returns the above and the warm start for the next evaluation: that of
     the closest point when it is on A's rim and came from a rim search,
-    WARM_NONE when a closed form decided, else the one given."""
+    warm_none() when a closed form decided, else the one given."""
     pa = ca
     pb = cb
     warm_out = warm
@@ -610,16 +668,12 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
         b2 = cb
         ga = 1e300
         gb = 1e300
-        if warm != WARM_NONE:
-            okw, a1, b1, ga, th = rim_warm(ca, na, Ra, cb, nb, Rb, warm - WARM_OFFSET)
+        if has_warm(warm):
+            okw, a1, b1, ga, w = rim_warm(ca, na, Ra, cb, nb, Rb, warm)
             if okw == 1:            # certified: the closest pair of the two disks (gb stays 1e300)
-                if th > math.pi:            # the arc may cross +-pi
-                    th -= 2.0 * math.pi
-                elif th < -math.pi:
-                    th += 2.0 * math.pi
-                warm_out = WARM_OFFSET + th
+                warm_out = w
         if okw == 0:
-            warm_out = WARM_NONE        # the closed forms need no warm start
+            warm_out = warm_none()        # the closed forms need no warm start
             va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
             vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
@@ -633,12 +687,12 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
                 okb, b2, a2, gb = rim_window(cb, nb, Rb, ca, na, Ra)
                 if okb == 0:
                     b2, a2, gb = rim_scan(cb, nb, Rb, ca, na, Ra, False)
-            warm_out = WARM_NONE
+            warm_out = warm_none()
             pw = a1
             if ga > gb:
                 pw = a2
             if on_rim(pw, ca, Ra):
-                warm_out = WARM_OFFSET + rim_angle(pw, ca, na)
+                warm_out = rim_direction(pw, ca, na)
         if ga <= gb:
             pa = a1
             pb = b1

@@ -178,7 +178,7 @@ def build_lists(s: ti.template(), i, skin):
             ft = s.old_ft[i, o]
         s.pair_ft[i, k] = ft
         if ti.static(not s.spheres_only):            # the rim search's warm start goes with its pair
-            warm = 0.0
+            warm = ti.math.vec2(0.0)          # (geometry.warm_none)
             if found:
                 warm = s.old_warm[i, o]
             s.pair_warm[i, k] = warm

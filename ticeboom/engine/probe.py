@@ -40,7 +40,7 @@ class GeometryProbe:
                 self.flags[i] = ti.Vector([geo.on_rim(pa, self.ca[i], self.Ra[i]), 0, face])
             else:
                 pa, pb, ea, eb, face, pc, sn, gc, w = geo.body_body(ka, self.ca[i], self.na[i], self.Ra[i], kb,
-                                                                self.cb[i], self.nb[i], self.Rb[i], tol, True, geo.WARM_NONE)
+                                                                self.cb[i], self.nb[i], self.Rb[i], tol, True, geo.warm_none())
                 self.pa[i] = pa
                 self.pb[i] = pb
                 self.pc[i] = pc

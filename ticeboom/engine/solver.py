@@ -121,6 +121,16 @@ def slot_field(dtype, shape: tuple[int, int], comps: int = 0):
     return f
 
 
+def warm_directions(angles: np.ndarray) -> np.ndarray:
+    """The warm starts of a checkpoint of session 17 and before (8 + the rim
+    angle [rad], 0: none) as the rim directions (cos, sin) kept since
+    ((0, 0): none; geometry.rim_warm)."""
+    a = np.asarray(angles, dtype=np.float64)
+    w = np.stack([np.cos(a - 8.0), np.sin(a - 8.0)], axis=-1)
+    w[a == 0.0] = 0.0
+    return w
+
+
 @ti.data_oriented
 class Simulation:
     """A built scene on the device. Create it with SceneBuilder.build()."""
@@ -374,10 +384,11 @@ class Simulation:
         self.old_count = ti.field(i32, shape=n)
         self.old_j = slot_field(i32, (n, M))
         self.old_ft = S3((n, M))
-        # per slot, the warm start of a disk pair's rim search (geometry.disk_disk_warm;
-        # 0: none), carried with the pair like its history; none in a scene of spheres
+        # per slot, the warm start of a disk pair's rim search (geometry.disk_disk_warm:
+        # a rim direction (cos, sin); (0, 0): none), carried with the pair like
+        # its history; none in a scene of spheres
         W = (1, 1) if self.spheres_only else (n, M)
-        self.pair_warm, self.old_warm = slot_field(f64, W), slot_field(f64, W)
+        self.pair_warm, self.old_warm = slot_field(f64, W, 2), slot_field(f64, W, 2)
         # resting-pair shortcut (Numerics.reuse_distance): per slot the closest
         # points in the two body frames, the pose of j relative to i they were
         # computed at (offset in i's frame, relative quaternion) and the epochs
@@ -1139,6 +1150,8 @@ class Simulation:
         for k in self._WARM_FIELDS:            # older checkpoints: no warm starts
             if k not in arrays and k in fields:
                 arrays[k] = np.zeros_like(fields[k].to_numpy())
+            elif k in fields and arrays[k].ndim == 2:
+                arrays[k] = warm_directions(arrays[k])
         for k in self._PLANE_FIELDS:           # older checkpoints: all planes listed
             if k not in arrays and k in fields:
                 arrays[k] = np.full_like(fields[k].to_numpy(), -1)
