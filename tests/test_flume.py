@@ -353,12 +353,19 @@ def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short
     inner = (x > 0.5) & (x < (j.head_x_m - j.edge_x_m) / j.width_m - 0.5)   # away from the loose edge and the head
     slope = np.polyfit(x[inner], f[inner], 1)[0]
     assert slope == pytest.approx(1.0, abs=0.2)                                # f* = x*: the drag is tau per unit area
+    # The force through a section balances the drag upstream of it. The
+    # snapshot is "at rest" by the run's threshold, not in exact balance:
+    # over seeds 2 and 3 and three builds of the narrow phase (session 18)
+    # the ratio of a section ran 0.944-1.062, that of the sums over the
+    # three sections 0.964-1.037. Hence 8 % per section, 5 % on the sums.
     snap = equilibrium_snapshot(d)
+    through, upstream = [], []
     for xs_star in (0.4, 0.6, 0.8):
         xs = j.edge_x_m + xs_star * (j.head_x_m - j.edge_x_m)
-        through = section_force(snap["x"], snap["pair_i"], snap["pair_j"], snap["pair_force"], xs)
-        drag_upstream = snap["drag"][(snap["x"][:, 0] <= xs), 0].sum()
-        assert through == pytest.approx(drag_upstream, rel=0.05, abs=0.02 * s["boom_force_N"])
+        through.append(section_force(snap["x"], snap["pair_i"], snap["pair_j"], snap["pair_force"], xs))
+        upstream.append(snap["drag"][(snap["x"][:, 0] <= xs), 0].sum())
+        assert through[-1] == pytest.approx(upstream[-1], rel=0.08, abs=0.02 * s["boom_force_N"])
+    assert sum(through) == pytest.approx(sum(upstream), rel=0.05)
 
 
 def test_table4_start_column_names_each_seed_when_they_differ(tmp_path):
