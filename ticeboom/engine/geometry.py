@@ -453,7 +453,7 @@ def rim_warm(c, n, R, cb, nb, Rb, w0):
     point is tested for the certificate at once (below): where the floes
     moved little since the last step it holds there, and the second
     evaluation, which only confirmed the convergence, is saved (the warm
-    search took 111-112 against 130-139 ns a pair on that pack's warm
+    search took 109-114 against 130-139 ns a pair on that pack's warm
     pairs). Where that fails (a lens corner,
     where Newton from the face side overshoots), the arc |phi| <= h/2 is
     searched if the slopes at its ends bracket a minimum, by safeguarded
