@@ -1179,13 +1179,15 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
             ok = 0
             if geo.has_warm(w0):
                 ok, p3, q3, g3, w3 = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], w0)
+                ok4, p4, q4, g4, w4, flat = geo.rim_warm_flat(a, an, Ra[i], b, bn, Rb[i], w0, True)
+                out[1, i, 9] = flat + 2 * ti.max(va, vb)    # 3: a flat start the closed forms decide
             out[0, i, 7] = 2 * (va + vb) + ok       # 1: the warm path decided this pose
 
     rng = np.random.default_rng(20261215)
     m = 1000
     ca, na, Ra, cb, nb, Rb = reference_pairs(rng, m)
     n = len(Ra)
-    out = np.zeros((2, n, 9))
+    out = np.zeros((2, n, 10))
     run(ca, na, Ra, cb, nb, Rb, np.zeros((n, 2)), out, 1e-4)          # cold: the reference's own directions
     own = np.angle(out[1, :, 6] + 1j * out[1, :, 8])
     th = {"own": own, "near": own + rng.uniform(-0.1, 0.1, n), "random": rng.uniform(-np.pi, np.pi, n)}[start]
@@ -1206,6 +1208,8 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
     assert np.abs(d[close]).max() < 1e-6
     if start != "random":                    # the warm path decides many poses the closed forms leave
         assert np.mean(new[:, 7] == 1) > 0.5             # measured: 0.65 (own, near)
+    # flat starts left to the closed forms are among the poses checked above
+    assert np.sum(ref[:, 9] == 3) > 0
 
 
 def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):

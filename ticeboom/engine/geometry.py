@@ -50,6 +50,7 @@ FIXED_POINT_TOL = 1e-10   # relative to R: p = P_A(q) certifies the closest pair
 # (cos, sin) of A's closest point in perpendicular_basis(n_A); (0, 0): none
 WARM_ITERS = 8       # Newton steps from a warm start before the full search takes over
 WARM_STEP_TOL = 1e-7   # rad: a warm Newton step this small ends the search (rim_warm)
+WARM_FLAT = 1e-2     # g'' / R^2 below this at a warm start: a flat minimum, left to the closed forms (rim_warm_flat)
 WARM_CERTIFY_STEP = 1e-4   # rad: after a first warm step this small, its point is tested for the certificate (rim_warm)
 SMALL_TURN = 1e-2    # rad: a smaller change of a rim angle turns its cos, sin by polynomials (turn_to)
 vec2 = ti.math.vec2
@@ -441,6 +442,13 @@ def warm_from_angle(th):
 
 @ti.func
 def rim_warm(c, n, R, cb, nb, Rb, w0):
+    """rim_warm_flat without its stop at a flat minimum: (ok, p, q, g, w)."""
+    ok, p, q, g, w, flat = rim_warm_flat(c, n, R, cb, nb, Rb, w0, False)
+    return ok, p, q, g, w
+
+
+@ti.func
+def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
     """Shortcut of the rim searches from a warm start w0 = (cos th0, sin th0),
     th0 the rim angle of A's closest point at this pair's last evaluation,
     in perpendicular_basis(n). The search runs in that basis turned by th0
@@ -476,7 +484,12 @@ def rim_warm(c, n, R, cb, nb, Rb, w0):
     4,000-disk pack: at most 1.1e-10 m, median 3e-13 m, the squared
     distances the same to 9e-13 relative, and the same 8,758 of 8,947
     pairs certified.
-    Returns (ok, p, q, g, w): w the rim direction of p in
+    With bail_flat, a first evaluation whose g'' is below WARM_FLAT R^2 (a
+    flat minimum: the rim nearly parallel to B's face where it is nearest)
+    stops the search at once with flat = 1 and ok = 0: disk_disk_warm then
+    tries the closed forms, which decide such a pair exactly, where Newton
+    on so flat a g takes several steps.
+    Returns (ok, p, q, g, w, flat): w the rim direction of p in
     perpendicular_basis(n), rescaled to unit length (one Newton step of
     1/sqrt), so that a warm start carried over many steps does not drift
     off the circle."""
@@ -492,8 +505,13 @@ def rim_warm(c, n, R, cb, nb, Rb, w0):
     th = 0.0
     ct = 1.0
     st = 0.0
+    flat = 0
     for it in range(WARM_ITERS):
         g, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
+        if ti.static(bail_flat):
+            if it == 0 and dd < WARM_FLAT * R * R:
+                flat = 1
+                break
         if not dd > 0.0:
             break
         step = -d / dd
@@ -511,7 +529,7 @@ def rim_warm(c, n, R, cb, nb, Rb, w0):
             if is_fixed_point(p, q, c, n, R):
                 conv = 2
                 break
-    if conv == 0:
+    if conv == 0 and flat == 0:
         # Newton left the arc or met g'' <= 0 (a lens corner, where the
         # projection onto B passes from the face to the rim): bracket the
         # arc |phi| <= h/2 by the signs of g' at its ends and refine in it
@@ -534,7 +552,7 @@ def rim_warm(c, n, R, cb, nb, Rb, w0):
             ok = 1
             g = (p - q).norm_sqr()
     w = vec2(w0[0] * ct - w0[1] * st, w0[1] * ct + w0[0] * st)      # th0 + phi
-    return ok, p, q, g, w * (1.5 - 0.5 * w.norm_sqr())
+    return ok, p, q, g, w * (1.5 - 0.5 * w.norm_sqr()), flat
 
 
 @ti.func
@@ -668,11 +686,23 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
         b2 = cb
         ga = 1e300
         gb = 1e300
+        closed = 0
         if has_warm(warm):
-            okw, a1, b1, ga, w = rim_warm(ca, na, Ra, cb, nb, Rb, warm)
+            okw, a1, b1, ga, w, flat = rim_warm_flat(ca, na, Ra, cb, nb, Rb, warm, True)
+            if flat == 1:
+                # a flat minimum: the closed forms decide it where they
+                # apply (exactly), else the full warm search runs
+                va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
+                vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+                if va == 1 or vb == 1:
+                    closed = 1
+                else:
+                    okw, a1, b1, ga, w = rim_warm(ca, na, Ra, cb, nb, Rb, warm)
             if okw == 1:            # certified: the closest pair of the two disks (gb stays 1e300)
                 warm_out = w
-        if okw == 0:
+        if closed == 1:
+            warm_out = warm_none()        # decided by a closed form: the next step tries them first
+        elif okw == 0:
             warm_out = warm_none()        # the closed forms need no warm start
             va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
             vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
