@@ -666,7 +666,9 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
       whose lens corner is closest (62 % of the touching pairs of the bench's
       disk pack, which neither closed form decides) thus cost one short
       Newton search a step; a pair a closed form decided hands on no warm
-      start, so the next step tries the closed forms first.
+      start, so the next step tries the closed forms first. A warm search
+      that starts on a flat minimum (rim_warm_flat) is left to the closed
+      forms at once, and runs in full only where neither applies.
     Returns the above and the warm start for the next evaluation: that of
     the closest point when it is on A's rim and came from a rim search,
     warm_none() when a closed form decided, else the one given."""
