@@ -1231,7 +1231,8 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
             for m in ti.static(range(3)):       # pose rows: ca, na, cb, nb
                 a[m], an[m], b[m], bn[m] = pose[i, m], pose[i, 3 + m], pose[i, 6 + m], pose[i, 9 + m]
             rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
-            ok, p, q, g, w = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i], geo.warm_from_angle(warm[i]))
+            ok, p, q, g, w = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i],
+                                         ti.math.vec2(ti.cos(warm[i]), ti.sin(warm[i])))
             for k in ti.static(range(3)):        # (p, q) of the warm path, (pa, pb) of the reference
                 out[0, i, k], out[0, i, 3 + k] = p[k], q[k]
                 out[1, i, k], out[1, i, 3 + k] = rpa[k], rpb[k]

@@ -435,9 +435,13 @@ def rim_direction(p, c, n):
 
 
 @ti.func
-def warm_from_angle(th):
-    """The warm start at the rim angle th [rad] in perpendicular_basis(n)."""
-    return vec2(ti.cos(th), ti.sin(th))
+def _certified_rim_point(c, n, R, u, v, ct, st, cb, nb, Rb):
+    """The rim point p of disk (c, n, R) at direction (ct, st) in (u, v), its
+    closest point q on disk B, and 1 if (p, q) is certified the closest
+    pair of the two disks (is_fixed_point)."""
+    p = c + R * (ct * u + st * v)
+    q, e = point_disk(p, cb, nb, Rb)
+    return is_fixed_point(p, q, c, n, R), p, q
 
 
 @ti.func
@@ -496,7 +500,6 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
     ok = 0
     p = c
     q = c
-    g = 1e300
     u0, v0 = perpendicular_basis(n)
     u = w0[0] * u0 + w0[1] * v0            # the basis turned by th0: phi = 0 at the warm start
     v = w0[0] * v0 - w0[1] * u0
@@ -507,7 +510,7 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
     st = 0.0
     flat = 0
     for it in range(WARM_ITERS):
-        g, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
+        _, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
         if ti.static(bail_flat):
             if it == 0 and dd < WARM_FLAT * R * R:
                 flat = 1
@@ -524,9 +527,8 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
             conv = 1
             break
         if it == 0 and ti.abs(step) < WARM_CERTIFY_STEP:
-            p = c + R * (ct * u + st * v)
-            q, e = point_disk(p, cb, nb, Rb)
-            if is_fixed_point(p, q, c, n, R):
+            ok, p, q = _certified_rim_point(c, n, R, u, v, ct, st, cb, nb, Rb)
+            if ok == 1:
                 conv = 2
                 break
     if conv == 0 and flat == 0:
@@ -542,15 +544,11 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
             th, ct, st = _refine_rim(c, u, v, R, lo, hi, dlo, dhi, (lo * dhi - hi * dlo) / (dhi - dlo),
                                      cb, nb, Rb)
             conv = 1
-    if conv == 2:
-        ok = 1
+    if conv == 1:
+        ok, p, q = _certified_rim_point(c, n, R, u, v, ct, st, cb, nb, Rb)
+    g = 1e300
+    if ok == 1:
         g = (p - q).norm_sqr()
-    elif conv == 1:
-        p = c + R * (ct * u + st * v)
-        q, e = point_disk(p, cb, nb, Rb)
-        if is_fixed_point(p, q, c, n, R):
-            ok = 1
-            g = (p - q).norm_sqr()
     w = vec2(w0[0] * ct - w0[1] * st, w0[1] * ct + w0[0] * st)      # th0 + phi
     return ok, p, q, g, w * (1.5 - 0.5 * w.norm_sqr()), flat
 
@@ -688,7 +686,7 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
         b2 = cb
         ga = 1e300
         gb = 1e300
-        closed = 0
+        closed = 0          # 1: the closed forms are evaluated (va, vb)
         if has_warm(warm):
             okw, a1, b1, ga, w, flat = rim_warm_flat(ca, na, Ra, cb, nb, Rb, warm, True)
             if flat == 1:
@@ -696,18 +694,16 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
                 # apply (exactly), else the full warm search runs
                 va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
                 vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
-                if va == 1 or vb == 1:
-                    closed = 1
-                else:
+                closed = 1
+                if va == 0 and vb == 0:
                     okw, a1, b1, ga, w = rim_warm(ca, na, Ra, cb, nb, Rb, warm)
             if okw == 1:            # certified: the closest pair of the two disks (gb stays 1e300)
                 warm_out = w
-        if closed == 1:
-            warm_out = warm_none()        # decided by a closed form: the next step tries them first
-        elif okw == 0:
-            warm_out = warm_none()        # the closed forms need no warm start
-            va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
-            vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+        if okw == 0:
+            warm_out = warm_none()        # the closed forms need no warm start (the next step tries them first)
+            if closed == 0:
+                va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
+                vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
         if okw == 0 and va == 0 and vb == 0:
             oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
