@@ -1257,6 +1257,81 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
     assert not ok.all()                          # and it is not a blanket yes
 
 
+@pytest.mark.parametrize("probe_size", [None, 1e-12])
+def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch, probe_size):
+    # Two stacked floes tilted by up to 1e-4 rad, whose closest pair is a
+    # lens corner (neither closed form applies, A's rim to B's rim). The nearest of the warm
+    # starts 2e-6..5e-5 rad from the reference's rim point where A's rim is
+    # over B's face is a flat start (g'' < WARM_FLAT R^2), as on the settled disk pack.
+    # _flat_probe certifies it: the reference's squared distance and point.
+    # With a probe too small to bracket the minimum (1e-12 rad), every such
+    # start is handed to the closed forms instead (flat = 1): the test sees
+    # which path ran.
+    import taichi as ti
+    from ticeboom.engine import geometry as geo
+    if probe_size is not None:
+        monkeypatch.setattr(geo, "WARM_FLAT_PROBE", probe_size)
+
+    @ti.kernel
+    def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), cb: ti.types.ndarray(), nb: ti.types.ndarray(),
+            R: ti.f64, out: ti.types.ndarray()):
+        for i in range(ca.shape[0]):
+            a = ti.math.vec3(ca[i, 0], ca[i, 1], ca[i, 2])
+            an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
+            b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
+            bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
+            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, R, b, bn, R, 1e-4)
+            va, p1, q1, g1 = geo.rim_over_face(a, an, R, b, bn, R)
+            vb, p2, q2, g2 = geo.rim_over_face(b, bn, R, a, an, R)
+            rw = geo.rim_direction(rpa, a, an)
+            u0, v0 = geo.perpendicular_basis(an)
+            dd_min = 1e300
+            w0 = rw
+            for e in ti.static([-5e-5, 5e-5, -2e-5, 2e-5, -5e-6, 5e-6, -2e-6, 2e-6]):
+                # the nearest flat start (A's rim over B's face) to the reference's point
+                w = ti.math.vec2(ti.cos(e) * rw[0] - ti.sin(e) * rw[1], ti.cos(e) * rw[1] + ti.sin(e) * rw[0])
+                u = w[0] * u0 + w[1] * v0
+                v = w[0] * v0 - w[1] * u0
+                _, d, dd = geo._rim_eval2(a, u, v, R, 1.0, 0.0, b, bn, R)
+                if dd < geo.WARM_FLAT * R * R:
+                    dd_min = dd
+                    w0 = w
+            ok, p, q, g, wo, flat = geo.rim_warm_flat(a, an, R, b, bn, R, w0, True)
+            out[i, 0] = (rpa - rpb).norm_sqr()
+            out[i, 1] = g
+            out[i, 2] = (p - rpa).norm()
+            out[i, 3] = ok
+            out[i, 4] = flat
+            out[i, 5] = dd_min / (R * R)
+            out[i, 6] = va + vb + 2 * (1 - geo.on_rim(rpa, a, R)) + 4 * (1 - geo.on_rim(rpb, b, R))
+            okr, pr, qr, gr, wr = geo.rim_warm(a, an, R, b, bn, R, rw)
+            out[i, 7] = okr
+
+    rng = np.random.default_rng(20261218)
+    m = 400
+    R1, R2 = R_FLOE, R2_FLOE
+    na, nb = _tilted(rng, m, 1e-4), _tilted(rng, m, 1e-4)
+    na, nb = na * np.sign(na[:, 2:]), nb * np.sign(nb[:, 2:])     # both facing up
+    off = rng.uniform(0.6 * R1, 1.6 * R1, m)
+    ang = rng.uniform(0.0, 2 * np.pi, m)
+    ca = rng.uniform(-1.0, 1.0, (m, 3))
+    cb = ca + np.stack([off * np.cos(ang), off * np.sin(ang), 2 * R2 - rng.uniform(0.0, 0.004, m)], 1)
+    out = np.zeros((m, 8))
+    run(ca, na, cb, nb, R1, out)
+    # rim to rim, no closed form, certified from A's rim at the reference's
+    # own point (elsewhere B's rim over A's face is nearest, and A's search
+    # rightly certifies nothing), and a flat start
+    corner = (out[:, 6] == 0) & (out[:, 7] == 1) & (out[:, 5] < geo.WARM_FLAT)
+    assert corner.sum() > 0.1 * m, corner.sum()
+    c = out[corner]
+    if probe_size is None:
+        assert np.all(c[:, 3] == 1) and np.all(c[:, 4] == 0)          # certified by the probe
+        np.testing.assert_allclose(c[:, 1], c[:, 0], rtol=1e-12, atol=1e-18)
+        assert c[:, 2].max() < 1e-9
+    else:
+        assert np.all(c[:, 3] == 0) and np.all(c[:, 4] == 1)          # left to the closed forms
+
+
 def test_checkpoint_warm_angles_become_rim_directions(probe):
     # A checkpoint of session 17 and before kept each warm start as
     # 8 + the rim angle (0: none); restore() turns it into the rim direction

@@ -52,6 +52,7 @@ WARM_ITERS = 8       # Newton steps from a warm start before the full search tak
 WARM_STEP_TOL = 1e-7   # rad: a warm Newton step this small ends the search (rim_warm)
 WARM_FLAT = 1e-2     # g'' / R^2 below this at a warm start: a flat minimum, left to the closed forms (rim_warm_flat)
 WARM_CERTIFY_STEP = 1e-4   # rad: after a first warm step this small, its point is tested for the certificate (rim_warm)
+WARM_FLAT_PROBE = 1e-4   # rad: a warm start on a flat minimum probes this far towards -g' (_flat_probe)
 SMALL_TURN = 1e-2    # rad: a smaller change of a rim angle turns its cos, sin by polynomials (turn_to)
 vec2 = ti.math.vec2
 
@@ -445,6 +446,47 @@ def _certified_rim_point(c, n, R, u, v, ct, st, cb, nb, Rb):
 
 
 @ti.func
+def _flat_probe(c, u, v, R, d0, cb, nb, Rb):
+    """Newton from a warm start phi = 0 on a flat minimum with slope d0 = g'(0).
+    On the settled 4,000-disk pack nearly all such starts (577 of 585) are
+    the face side of a lens corner: A's rim point over B's face, within
+    2e-6 rad of the minimum, which lies just past the corner, where the
+    projection onto B reaches B's rim and g'' jumps to about 1.85 R^2 (g''
+    at the start: 4e-8 to 3e-6 R^2, so Newton from there overshoots by
+    orders of magnitude). The minimum lies towards -d0 (in all 577): the
+    slope is probed at phi = -sign(d0) WARM_FLAT_PROBE; where it has the
+    opposite sign the minimum is bracketed between 0 and the probe, and
+    safeguarded Newton (_newton_bracket_step) from the probe, on the steep
+    side, converges in a step or two. Returns (1, cos phi, sin phi) of the
+    minimum, or (0, ...) where the probe brackets nothing (a flat minimum
+    farther off: rim_warm_flat leaves it to the closed forms). The caller
+    certifies the result (is_fixed_point), so the probe's size sets only
+    the cost, never the result."""
+    h = WARM_FLAT_PROBE
+    if d0 > 0.0:
+        h = -h
+    ct, st = turn_to(0.0, 1.0, 0.0, h)
+    _, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
+    conv = 0
+    if d * d0 < 0.0:
+        lo = 0.0
+        hi = h
+        if h < 0.0:
+            lo = h
+            hi = 0.0
+        th = h
+        conv = 1
+        for it in range(WARM_ITERS):
+            lo, hi, t, done = _newton_bracket_step(lo, hi, th, d, dd, WARM_STEP_TOL)
+            ct, st = turn_to(th, ct, st, t)
+            th = t
+            if done == 1:
+                break
+            _, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
+    return conv, ct, st
+
+
+@ti.func
 def rim_warm(c, n, R, cb, nb, Rb, w0):
     """rim_warm_flat without its stop at a flat minimum: (ok, p, q, g, w)."""
     ok, p, q, g, w, flat = rim_warm_flat(c, n, R, cb, nb, Rb, w0, False)
@@ -490,9 +532,14 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
     pairs certified.
     With bail_flat, a first evaluation whose g'' is below WARM_FLAT R^2 (a
     flat minimum: the rim nearly parallel to B's face where it is nearest)
-    stops the search at once with flat = 1 and ok = 0: disk_disk_warm then
-    tries the closed forms, which decide such a pair exactly, where Newton
-    on so flat a g takes several steps.
+    is handed to _flat_probe, which finds the minimum just past a lens
+    corner in a step or two (then certified as above); where the probe
+    brackets nothing, the search stops with flat = 1 and ok = 0:
+    disk_disk_warm then tries the closed forms, which decide such a pair
+    exactly, where Newton on so flat a g takes several steps. (Before the
+    probe, the corners' flat starts went on to the closed forms and a full
+    warm search: 340 against 165-200 ns a pair, docs/performance.md,
+    session 19.)
     Returns (ok, p, q, g, w, flat): w the rim direction of p in
     perpendicular_basis(n), rescaled to unit length (one Newton step of
     1/sqrt), so that a warm start carried over many steps does not drift
@@ -513,7 +560,9 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
         _, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
         if ti.static(bail_flat):
             if it == 0 and dd < WARM_FLAT * R * R:
-                flat = 1
+                conv, ct, st = _flat_probe(c, u, v, R, d, cb, nb, Rb)
+                if conv == 0:
+                    flat = 1
                 break
         if not dd > 0.0:
             break
@@ -624,6 +673,25 @@ def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
 
 
 @ti.func
+def closed_forms(ca, na, Ra, cb, nb, Rb):
+    """rim_over_face of A over B, and of B over A only where A's is not
+    valid: a valid one is the distance between the two disks (see
+    disk_disk_warm), so B's could at best tie it. Returns (va, a1, b1, ga,
+    vb, b2, a2, gb), an unevaluated or invalid side with g = 1e300.
+    (Both were always evaluated and compared before session 19; where both
+    are valid they give the same distance, and the same points where the
+    closest pair is unique.)"""
+    va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
+    vb = 0
+    a2 = ca
+    b2 = cb
+    gb = 1e300
+    if va == 0:
+        vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+    return va, a1, b1, ga, vb, b2, a2, gb
+
+
+@ti.func
 def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
     """Closest points (pa on core A, pb on core B) of two flat disks, a face
     flag, the point pc on A's plane where a face contact acts, the sine of
@@ -642,9 +710,13 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
       with p the rim point it returns and q (its foot on the plane) in B:
       ga is the distance between the disks, and no pair of points (whatever
       B's rim scan returns) is nearer, so ga <= gb and A's answer is kept by
-      the reference as well. Symmetrically for B. When both are valid both
-      closed forms are compared as before. (The results differ only where
-      the two sides tie to rounding: the distance is then the same.)
+      the reference as well. Symmetrically for B. So where both are valid
+      they give the same distance, and B's closed form is evaluated only
+      where A's is not (closed_forms). (The reference keeps the smaller of
+      the two: the results differ only where the two sides tie to rounding,
+      with the same distance, and other points only where the closest pair
+      is not unique, as between parallel faces, whose force acts at the
+      lens centre instead: face_lens);
     - B's rim is not searched when A's rim search ended on a fixed point
       of the alternating projections (is_fixed_point): that pair is then the
       closest pair of the two disks, so B's side cannot give less. The
@@ -692,8 +764,7 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
             if flat == 1:
                 # a flat minimum: the closed forms decide it where they
                 # apply (exactly), else the full warm search runs
-                va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
-                vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+                va, a1, b1, ga, vb, b2, a2, gb = closed_forms(ca, na, Ra, cb, nb, Rb)
                 closed = 1
                 if va == 0 and vb == 0:
                     okw, a1, b1, ga, w = rim_warm(ca, na, Ra, cb, nb, Rb, warm)
@@ -702,8 +773,7 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
         if okw == 0:
             warm_out = warm_none()        # the closed forms need no warm start (the next step tries them first)
             if closed == 0:
-                va, a1, b1, ga = rim_over_face(ca, na, Ra, cb, nb, Rb)
-                vb, b2, a2, gb = rim_over_face(cb, nb, Rb, ca, na, Ra)
+                va, a1, b1, ga, vb, b2, a2, gb = closed_forms(ca, na, Ra, cb, nb, Rb)
         # an invalid closed form has g = 1e300, so a valid one wins the comparison
         if okw == 0 and va == 0 and vb == 0:
             oka, a1, b1, ga = rim_window(ca, na, Ra, cb, nb, Rb)
