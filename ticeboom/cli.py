@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     b.add_argument("--kinds", nargs="+", default=["disk", "sphere"], choices=["disk", "sphere"])
     b.add_argument("--steps", type=int, default=300, help="timed steps per case")
     b.add_argument("--settle", type=int, default=None,
-                   help="untimed steps before timing (default: disks 300, spheres 10000)")
+                   help="untimed steps before timing (default: disks 3000, spheres 10000)")
     b.add_argument("--repeat", type=int, default=1, help="timed runs per case; the fastest counts (default 1)")
     b.add_argument("--cold", action="store_true", help="Taichi offline cache off: first step = full compile")
     b.add_argument("--energy-bookkeeping", action="store_true",
