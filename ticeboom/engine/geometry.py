@@ -737,8 +737,9 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
       disk pack, which neither closed form decides) thus cost one short
       Newton search a step; a pair a closed form decided hands on no warm
       start, so the next step tries the closed forms first. A warm search
-      that starts on a flat minimum (rim_warm_flat) is left to the closed
-      forms at once, and runs in full only where neither applies.
+      that starts on a flat minimum (rim_warm_flat) first probes for a lens
+      corner next to it (_flat_probe), is left to the closed forms where
+      that brackets nothing, and runs in full only where neither applies.
     Returns the above and the warm start for the next evaluation: that of
     the closest point when it is on A's rim and came from a rim search,
     warm_none() when a closed form decided, else the one given."""
