@@ -1285,7 +1285,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
             vb, p2, q2, g2 = geo.rim_over_face(b, bn, R, a, an, R)
             rw = geo.rim_direction(rpa, a, an)
             u0, v0 = geo.perpendicular_basis(an)
-            dd_min = 1e300
+            dd0 = 1e300                                    # g'' at the chosen start
             w0 = rw
             for e in ti.static([-5e-5, 5e-5, -2e-5, 2e-5, -5e-6, 5e-6, -2e-6, 2e-6]):
                 # the nearest flat start (A's rim over B's face) to the reference's point
@@ -1294,7 +1294,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
                 v = w[0] * v0 - w[1] * u0
                 _, d, dd = geo._rim_eval2(a, u, v, R, 1.0, 0.0, b, bn, R)
                 if dd < geo.WARM_FLAT * R * R:
-                    dd_min = dd
+                    dd0 = dd
                     w0 = w
             ok, p, q, g, wo, flat = geo.rim_warm_flat(a, an, R, b, bn, R, w0, True)
             out[i, 0] = (rpa - rpb).norm_sqr()
@@ -1302,7 +1302,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
             out[i, 2] = (p - rpa).norm()
             out[i, 3] = ok
             out[i, 4] = flat
-            out[i, 5] = dd_min / (R * R)
+            out[i, 5] = dd0 / (R * R)
             out[i, 6] = va + vb + 2 * (1 - geo.on_rim(rpa, a, R)) + 4 * (1 - geo.on_rim(rpb, b, R))
             okr, pr, qr, gr, wr = geo.rim_warm(a, an, R, b, bn, R, rw)
             out[i, 7] = okr

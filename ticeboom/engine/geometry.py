@@ -469,11 +469,8 @@ def _flat_probe(c, u, v, R, d0, cb, nb, Rb):
     _, d, dd = _rim_eval2(c, u, v, R, ct, st, cb, nb, Rb)
     conv = 0
     if d * d0 < 0.0:
-        lo = 0.0
-        hi = h
-        if h < 0.0:
-            lo = h
-            hi = 0.0
+        lo = ti.min(0.0, h)
+        hi = ti.max(0.0, h)
         th = h
         conv = 1
         for it in range(WARM_ITERS):
