@@ -247,3 +247,36 @@ def test_sphere_orientation_off_is_refused_for_disks():
     sb.add_floes([[0.0, 0.0, 0.0]], R1, R2)
     with pytest.raises(SceneError, match="numerics.sphere_orientation"):
         sb.build()
+
+
+def test_carried_history_keeps_its_magnitude_on_both_sides_of_the_series():
+    # contact_law.carry_history: projection onto the new tangent plane, scaled
+    # back to |ft_old|; below CARRY_SERIES_MAX by a series, above it exactly.
+    import taichi as ti
+    from ticeboom.engine import contact_law as law
+    rng = np.random.default_rng(7)
+    angles = np.concatenate([[0.0], np.geomspace(1e-9, 1.2, 60)])   # of ft_old out of the plane
+    m = len(angles)
+    n = rng.normal(size=(m, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    t = np.cross(n, rng.normal(size=(m, 3)))
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    mag = rng.uniform(1e-6, 50.0, m)
+    ft_old = mag[:, None] * (np.cos(angles)[:, None] * t + np.sin(angles)[:, None] * n)
+    x = np.sin(angles) ** 2
+    assert (x < law.CARRY_SERIES_MAX).sum() > 10 and (x > law.CARRY_SERIES_MAX).sum() > 10
+    out = np.zeros((m, 3))
+
+    @ti.kernel
+    def carry(a: ti.types.ndarray(), b: ti.types.ndarray(), o: ti.types.ndarray()):
+        for i in range(a.shape[0]):
+            f = law.carry_history(ti.Vector([a[i, 0], a[i, 1], a[i, 2]]), ti.Vector([b[i, 0], b[i, 1], b[i, 2]]))
+            for c in ti.static(range(3)):
+                o[i, c] = f[c]
+
+    carry(ft_old, n, out)
+    want = ft_old - np.sum(ft_old * n, axis=1)[:, None] * n
+    want *= (mag / np.linalg.norm(want, axis=1))[:, None]
+    assert np.all(np.abs(out - want).max(axis=1) < 4e-15 * mag)
+    assert np.all(np.abs(np.linalg.norm(out, axis=1) / mag - 1.0) < 2e-15)
+    assert np.all(np.abs(np.sum(out * n, axis=1)) < 1e-14 * mag)

@@ -18,14 +18,37 @@ def normal_force(kn, eta, delta, vn):
     return fn, -(fn - kn * delta) * vn
 
 
+# x = cos^2 of the angle between the stored tangential force and the new
+# normal below which carry_history scales by its series (normal turned by
+# less than 0.01 rad in a step); the series' truncation error there is
+# below 35/128 x^4 < 3e-17 relative, under the rounding of the exact form
+CARRY_SERIES_MAX = 1e-4
+
+
 @ti.func
 def carry_history(ft_old, n):
     """Bring the stored tangential force into the current tangent plane,
-    keeping its magnitude (SPEC "Contact force")."""
-    ft = ft_old - ft_old.dot(n) * n
-    m_new2 = ft.norm_sqr()
-    if m_new2 > 0.0:
-        ft = ft * ti.sqrt(ft_old.norm_sqr() / m_new2)     # one square root, not two
+    keeping its magnitude (SPEC "Contact force"): the projection
+    p = ft_old - (ft_old.n) n scaled by |ft_old| / |p| = (1 - x)^(-1/2),
+    x = (ft_old.n)^2 / |ft_old|^2 (n a unit vector). Where x < CARRY_SERIES_MAX
+    (every contact of a settled pack or a drifting cover) the scale is the
+    series 1 + x/2 + 3x^2/8 + 5x^3/16; elsewhere sqrt(|ft_old|^2 / |p|^2).
+    The series keeps a quotient and a square root, about 30 cycles, off
+    the chain of dependent operations that bounds a pair's cost: a settled
+    4,000-sphere stage 1 took 0.80-0.81 ms against 0.93-0.94
+    (docs/performance.md, session 20). The quotient 1 / |ft_old|^2 depends
+    on the stored force alone, so it is formed while the geometry is."""
+    c = ft_old.dot(n)
+    ft = ft_old - c * n
+    m_old2 = ft_old.norm_sqr()
+    if m_old2 > 0.0:
+        x = c * c * (1.0 / m_old2)
+        if x < CARRY_SERIES_MAX:
+            ft = ft * (1.0 + x * (0.5 + x * (0.375 + x * 0.3125)))
+        else:
+            m_new2 = ft.norm_sqr()
+            if m_new2 > 0.0:
+                ft = ft * ti.sqrt(m_old2 / m_new2)
     return ft
 
 
