@@ -68,6 +68,21 @@ def fix(v, scale):
 
 
 @ti.func
+def add_pair_sums(s: ti.template(), j, hi, scale, f, m_i, m_j, f_own, t_own):
+    """A touching pair's force f and moments m_i, m_j (on i, on j) [N, N m]
+    in fixed point: i's share onto (f_own, t_own), returned; the reaction
+    onto j's accumulators where j lies in the task's range (j < hi; the
+    gather reads the others from the slot)."""
+    fk = fix(f, scale)
+    f_own += fk
+    t_own += fix(m_i, scale)
+    if j < hi:                                # j is this task's too, later (scatter: hi = n)
+        s.body_f_pair[j] = s.body_f_pair[j] - fk
+        s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
+    return f_own, t_own
+
+
+@ti.func
 def predicted_motion(s: ti.template(), i):
     """Velocity and world angular velocity of body i at the force time n
     (motion.predict, stored by the previous step's stage 2)."""
@@ -265,6 +280,76 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
 
 
 @ti.func
+def sphere_pairs(s: ti.template(), i, hi, xi, vi, wi, R2i, mi, scale, half_inv_kt):
+    """Body i's pairs in a scene of spheres (Simulation.spheres_only), as
+    the general loop of body_contacts evaluates them, in three passes over
+    its slots: the normal and overlap of each pair (pair_force holds the
+    normal meanwhile), the law (Eqs. 1-3), then the sums in fixed point
+    (add_pair_sums). A pair's law is one long chain of dependent operations
+    (distance, normal, relative velocity, forces), and the CPU overlaps
+    one pair's chain with the next pair's only where the loop is short
+    enough for both to be in flight: on a settled 4,000-sphere pack one
+    thread's stage 1 took 0.68-0.69 ms in three passes, 0.75-0.76 in two
+    (law, then sums) and 0.81-0.82 in one (docs/performance.md, session
+    20). The slots keep the force and n x F_t, from which the sums and the
+    gather form both moments ((cp - x) x F = -(R2 - delta/2) n x F_t for
+    either sphere, contact_frame). Returns i's share (f_own, t_own), the
+    damping and slip energies [J] and the pairs evaluated."""
+    dt = s.dt[None]
+    f_own = ti.Vector([0, 0, 0], ti.i64)
+    t_own = ti.Vector([0, 0, 0], ti.i64)
+    e_damp = 0.0
+    e_slip = 0.0
+    n_fresh = 0
+    for k in range(s.pair_count[i]):
+        j = s.pair_j[i, k]
+        xj = s.body_x[j]
+        reach = R2i + s.body_R2[j]
+        n = vec3(0.0)
+        delta = 0.0
+        if (xj - xi).norm_sqr() < reach * reach:   # neighbours.may_touch
+            n_fresh += 1
+            n, delta, cp = contact_frame(xi, xj, R2i, s.body_R2[j], xi - xj, 0, xi, 0.0, 0.0, 1.0)
+            guard_overlap(s, i, delta, reach)
+        s.pair_force[i, k] = n
+        s.pair_delta[i, k] = delta
+    for k in range(s.pair_count[i]):
+        delta = s.pair_delta[i, k]
+        ft_old = s.pair_ft[i, k]
+        f = vec3(0.0)
+        ft = vec3(0.0)
+        lever = vec3(0.0)
+        p_damp = 0.0
+        slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
+        if delta > 0.0:
+            j = s.pair_j[i, k]
+            n = s.pair_force[i, k]
+            vj, wj = predicted_motion(s, j)
+            mj = s.body_material[j]
+            touching, f, delta, ft, p_damp, slip = resolve(
+                s, n, delta, xi - (R2i - 0.5 * delta) * n, xi, vi, wi, s.body_x[j], vj, wj,
+                ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], 1, 1)
+            lever = n.cross(ft)
+        else:
+            delta = 0.0
+        s.pair_force[i, k] = f
+        s.pair_lever[i, k] = lever
+        s.pair_delta[i, k] = delta
+        s.pair_ft[i, k] = ft
+        e_damp += p_damp * dt
+        e_slip += slip
+    for k in range(s.pair_count[i]):
+        delta = s.pair_delta[i, k]
+        if delta > 0.0:                               # (apart, the pair adds zeros)
+            j = s.pair_j[i, k]
+            f = s.pair_force[i, k]
+            lever = s.pair_lever[i, k]
+            f_own, t_own = add_pair_sums(s, j, hi, scale, f, law.sphere_moment(R2i, delta, lever),
+                                         law.sphere_moment(s.body_R2[j], delta, lever), f_own, t_own)
+    return f_own, t_own, e_damp, e_slip, n_fresh
+
+
+@ti.func
 def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, hi, keep):
     """All forces on body i for this step except gravity (stage 1): contacts,
     then water. Body i belongs to the range lo <= i < hi of bodies that one
@@ -273,11 +358,12 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
     what j cannot get that way is left in the slot for stage 2's gather
     (motion.gather_forces; body_lo). With scatter (one serial task for all
     bodies, lo = 0, hi = n), every reaction goes to its accumulator.
-    keep = 1: also store each pair's force and lever arm in its slot for the
-    host (Simulation.contacts); a launch of many steps keeps them in its
-    last step only (nothing else reads them but the gather): a settled
+    keep = 1: also store each disk pair's force and lever arm in its slot
+    for the host (Simulation.contacts); a launch of many steps keeps them in
+    its last step only (nothing else reads them but the gather): a settled
     4,000-sphere step on one thread took 712-774 us against 738-800
-    (docs/performance.md, session 16)."""
+    (docs/performance.md, session 16). A scene of spheres stores them
+    every step, for the second pass that sums them."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
@@ -299,66 +385,50 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
     t_own = ti.Vector([0, 0, 0], ti.i64)
     if ti.static(not scatter):
         s.body_lo[i] = lo
-    for k in range(s.pair_count[i]):
-        j = s.pair_j[i, k]
-        xj = s.body_x[j]
-        ft_old = s.pair_ft[i, k]
-        f = vec3(0.0)
-        ft = vec3(0.0)
-        cp = xi
-        delta = 0.0
-        p_damp = 0.0
-        slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
-        lever = vec3(0.0)
-        if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
-            nj = s.body_n[j]
-            vj, wj = predicted_motion(s, j)
-            mj = s.body_material[j]
-            pa, pb, ea, eb, face, pc, sn, gap_c, fresh = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
-            n_fresh += fresh
-            n_reused += 1 - fresh
-            n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], xi - xj,
-                                         face, pc, sn, gap_c, tau)
-            guard_overlap(s, i, delta, R2i + s.body_R2[j])
-            touching, f, delta, ft, p_damp, slip2 = resolve(
-                s, n, delta, cp, xi, vi, wi, xj, vj, wj,
-                ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
-            if touching == 1:
-                slip = slip2
-                if ti.static(s.spheres_only):
-                    lever = n.cross(ft)
-        if keep == 1 or j >= hi:                      # the host's, or the gather's
-            s.pair_force[i, k] = f
-        # the moments on i and on j, as the gather forms them (motion.gather_forces)
-        m_i = vec3(0.0)
-        m_j = vec3(0.0)
-        if ti.static(s.spheres_only):
-            # (cp - x) x F = -(R2 - delta/2) n x F_t for either sphere
-            # (contact_frame), so the slot keeps n x F_t alone
-            m_i = law.sphere_moment(R2i, delta, lever)
-            m_j = law.sphere_moment(s.body_R2[j], delta, lever)
-        else:
+    if ti.static(s.spheres_only):
+        f_own, t_own, e_damp, e_slip, n_fresh = sphere_pairs(s, i, hi, xi, vi, wi, R2i, mi, scale, half_inv_kt)
+    else:
+        for k in range(s.pair_count[i]):
+            j = s.pair_j[i, k]
+            xj = s.body_x[j]
+            ft_old = s.pair_ft[i, k]
+            f = vec3(0.0)
+            ft = vec3(0.0)
+            cp = xi
+            delta = 0.0
+            p_damp = 0.0
+            slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
+            lever = vec3(0.0)
+            if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
+                nj = s.body_n[j]
+                vj, wj = predicted_motion(s, j)
+                mj = s.body_material[j]
+                pa, pb, ea, eb, face, pc, sn, gap_c, fresh = pair_geometry(s, i, k, j, ki, xi, ni, R1i, xj, nj, tol)
+                n_fresh += fresh
+                n_reused += 1 - fresh
+                n, delta, cp = contact_frame(pa, pb, R2i, s.body_R2[j], xi - xj,
+                                             face, pc, sn, gap_c, tau)
+                guard_overlap(s, i, delta, R2i + s.body_R2[j])
+                touching, f, delta, ft, p_damp, slip2 = resolve(
+                    s, n, delta, cp, xi, vi, wi, xj, vj, wj,
+                    ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], ea, eb)
+                if touching == 1:
+                    slip = slip2
+            if keep == 1 or j >= hi:                      # the host's, or the gather's
+                s.pair_force[i, k] = f
             if keep == 1:
-                s.pair_arm_a[i, k] = cp - xi          # read by the host (Simulation.contacts)
-            m_i = (cp - xi).cross(f)
-            m_j = -(cp - xj).cross(f)
-        if delta > 0.0:                               # (apart, the pair adds zeros)
-            fk = fix(f, scale)
-            f_own += fk
-            t_own += fix(m_i, scale)
-            if j < hi:                                # j is this task's too, later (scatter: hi = n)
-                s.body_f_pair[j] = s.body_f_pair[j] - fk
-                s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
-        if ti.static(not scatter):
-            if j >= hi:                               # what the gather alone reads
-                if ti.static(s.spheres_only):
-                    s.pair_lever[i, k] = lever
-                else:
+                s.pair_arm_a[i, k] = cp - xi              # read by the host (Simulation.contacts)
+            if ti.static(not scatter):
+                if j >= hi:                               # what the gather alone reads
                     s.pair_arm_b[i, k] = cp - xj
-        s.pair_delta[i, k] = delta
-        s.pair_ft[i, k] = ft
-        e_damp += p_damp * dt
-        e_slip += slip
+            if delta > 0.0:                               # (apart, the pair adds zeros)
+                # the moments on i and on j, as the gather forms them (motion.gather_forces)
+                f_own, t_own = add_pair_sums(s, j, hi, scale, f, (cp - xi).cross(f), -(cp - xj).cross(f),
+                                             f_own, t_own)
+            s.pair_delta[i, k] = delta
+            s.pair_ft[i, k] = ft
+            e_damp += p_damp * dt
+            e_slip += slip
     s.body_f_pair[i] = s.body_f_pair[i] + f_own
     s.body_t_pair[i] = s.body_t_pair[i] + t_own
     if ti.static(s.contact_cache):
