@@ -398,7 +398,6 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
             delta = 0.0
             p_damp = 0.0
             slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
-            lever = vec3(0.0)
             if neighbours.may_touch(s, i, j, 0.0):       # cheap bounds before the narrow phase
                 nj = s.body_n[j]
                 vj, wj = predicted_motion(s, j)
