@@ -181,6 +181,7 @@ def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path):
     assert again == done                                      # a finished run is not run again
 
 
+@pytest.mark.long       # `python -m pytest tests -n 2 -m long`
 @pytest.mark.slow
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_path):
@@ -262,6 +263,7 @@ def test_a_kill_between_the_closed_file_and_the_summary_resumes_to_the_same_run(
     assert_same_run(ref, out)
 
 
+@pytest.mark.long       # `python -m pytest tests -n 2 -m long`
 @pytest.mark.slow
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
 def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, tmp_path):
@@ -284,6 +286,7 @@ def test_ctrl_c_stops_cleanly_with_a_checkpoint_and_resume_completes(reference, 
     assert_same_run(ref, out)
 
 
+@pytest.mark.long       # `python -m pytest tests -n 2 -m long`
 @pytest.mark.xdist_group("tiny_reference")
 def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_path, monkeypatch):
     """A run stopped by ContactOverflowError resumes with more pair slots:
@@ -345,6 +348,7 @@ def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, caps
     assert_same_run(ref, tmp_path / "few")
 
 
+@pytest.mark.long       # `python -m pytest tests -n 2 -m long`
 @pytest.mark.xdist_group("tiny_reference")
 def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path, capsys, monkeypatch):
     """A run that outgrows its slots after checkpoints were written continues

@@ -80,6 +80,7 @@ def _env():
     return env
 
 
+@pytest.mark.long       # 97 s on the 2-core VM: `python -m pytest tests -n 2 -m long`
 def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     sw = load_sweep(_write(tmp_path))
     out = tmp_path / "out"
