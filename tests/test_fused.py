@@ -244,3 +244,33 @@ def test_pair_sum_scale_is_the_largest_safe_power_of_two():
     bound = PAIR_SUM_TERMS * (1 + mu) * (kn * reach + eta * 100.0) * max(1.0, lever)
     assert bound * s < 2.0 ** 62 <= 2 * bound * s
     assert pair_sum_scale(2e8, eta, mu, reach, lever) < s            # stiffer: coarser, never overflowing
+
+
+_PIN_SCRIPT = r"""
+import json, os
+import ticeboom
+from ticeboom import runtime
+ticeboom.init("cpu", threads=2)
+pool = runtime.pinned_threads()
+print(json.dumps([sorted(os.sched_getaffinity(t)) for t in pool]))
+"""
+
+
+def test_pool_threads_are_pinned_to_cores_of_their_own():
+    # The team step's members must not share a core (runtime.pin_pool_threads);
+    # TICEBOOM_PIN=0 leaves the scheduler free.
+    import json
+    import os
+    import subprocess
+    import sys
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two usable cores")
+    got = {}
+    for mode in ("1", "0"):
+        out = subprocess.run([sys.executable, "-c", _PIN_SCRIPT], check=True, timeout=300, capture_output=True,
+                             text=True, env=dict(os.environ, TICEBOOM_PIN=mode))
+        got[mode] = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["0"] == []
+    assert len(got["1"]) == 2 and all(len(c) == 1 for c in got["1"])
+    assert got["1"][0] != got["1"][1]
+    assert set(got["1"][0] + got["1"][1]) <= os.sched_getaffinity(0)

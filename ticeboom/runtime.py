@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import threading
 
 import taichi as ti
 
@@ -75,7 +76,91 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
         raise SceneError("arch", arch, f"this machine has no working {arch} backend (Taichi fell back to {got})")
     _state["arch"] = got
     _state["threads"] = int(threads) if threads else None
+    _state["pinned"] = pin_pool_threads() if got == "x64" else []
     return got
+
+
+def _thread_runtimes() -> dict[int, int]:
+    """CPU time [ns] of each thread of this process (/proc/self/task/*/schedstat)."""
+    out = {}
+    for t in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{t}/schedstat") as f:
+                out[int(t)] = int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def pin_pool_threads() -> list[int]:
+    """Pin each thread of Taichi's CPU pool to a core of its own (among
+    those this process may use), so that the members of the team step
+    (team_steps) never share a core. Unpinned, the members of a launch can
+    wake on the same vCPU: one then spins at the first barrier while the
+    other waits for the core, until the scheduler moves one away. On the
+    2-vCPU VM of docs/performance.md (session 21) the first step of each
+    launch took several ms that way (a 300-step launch of 4,000 settled
+    spheres: 1.3-1.5 million polls at its first barriers, against at most
+    about 50,000 pinned), and 100-step launches took 428-530 against
+    432-736 us a step. The pool's threads are found by a probe: one task
+    per thread, each spinning until all have arrived (so each runs on a
+    thread of its own) and then for about 10 ms; the threads whose CPU time
+    grew by that are the pool's. Only where the pool has 2 to as many
+    threads as usable cores (more would share cores anyway); on Linux (the
+    probe reads /proc); TICEBOOM_PIN=0 turns it off. Pinning changes no
+    result: the work and its order do not depend on which core runs it.
+    Returns the pinned thread ids ([] where nothing was pinned)."""
+    if os.environ.get("TICEBOOM_PIN", "1") == "0":
+        return []
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        t = cpu_threads()
+        if t < 2 or t > len(cpus) or not _thread_runtimes():
+            return []
+        # [0]: arrivals; [TEAM_LINE]: 0, then the members and the spin;
+        # [(m + 2) TEAM_LINE]: member m's own count (a cache line of its own)
+        arrived = ti.field(ti.i64, shape=(TEAM_LINE * (t + 2),))
+
+        @ti.kernel
+        def probe():
+            members = ti.cast(arrived[TEAM_LINE + 1], ti.i32)
+            ti.loop_config(block_dim=TEAM_BLOCK)
+            for item in range(members * TEAM_BLOCK):
+                if item % TEAM_BLOCK == 0:
+                    ti.atomic_add(arrived[0], 1)
+                    z = arrived[TEAM_LINE]              # 0, read at run time (the polls are not folded away)
+                    polls = 0
+                    while ti.atomic_add(arrived[0], z) < members and polls < (1 << 30):
+                        polls += 1
+                    own = (item // TEAM_BLOCK + 2) * TEAM_LINE
+                    for _ in range(ti.cast(arrived[TEAM_LINE + 3], ti.i32)):     # some ms of CPU time on this thread
+                        ti.atomic_add(arrived[own], z + 1)
+
+        def run(spin):
+            arrived.fill(0)
+            arrived[TEAM_LINE + 1] = t
+            arrived[TEAM_LINE + 3] = spin
+            probe()
+
+        run(1)                                          # compile and wake the pool
+        before = _thread_runtimes()
+        run(4_000_000)
+        after = _thread_runtimes()
+        main = threading.get_native_id()
+        grown = sorted(((after[k] - before.get(k, 0), k) for k in after if k != main), reverse=True)
+        if len(grown) < t or grown[t - 1][0] < 2_000_000:     # not t clear workers (under 2 ms each)
+            return []
+        pool = [k for _, k in grown[:t]]
+        for slot, k in enumerate(pool):
+            os.sched_setaffinity(k, {cpus[slot]})
+        return pool
+    except (OSError, AttributeError):
+        return []
+
+
+def pinned_threads() -> list[int]:
+    """The thread ids pin_pool_threads pinned at init ([] if none)."""
+    return list(_state.get("pinned") or [])
 
 
 TEAM_BLOCK = 512       # items per team member in its launch loop (Taichi's least adaptive CPU block)
