@@ -757,8 +757,8 @@ class Simulation:
         share out stage 2, meet, wait while member 0 does the serial stage 3,
         and meet again; after the last barrier all read the same status.
         Where a list rebuild alone is due and the rebuild is serial
-        (runtime.serial_rebuild), member 0 builds the lists right there
-        (_rebuild_in_launch), so the launch goes on (ending it cost a
+        (runtime.serial_rebuild), the members build the lists together right
+        there (_team_rebuild), so the launch goes on (ending it cost a
         relaunch, and waking the threads, at every rebuild: 4,000 spheres on
         two threads took 1.3-1.4 ms a step that way, 0.71-0.77 this way);
         the host rebuilds itself where the lists overflowed (it then
@@ -799,8 +799,6 @@ class Simulation:
                         self._stage_3(rec, parity, False)
                         code = self.status[None]
                         self.team_raw[None] = code                  # what _step_kernel would leave
-                        if ti.static(self.serial_rebuild):
-                            code = self._rebuild_in_launch(code)
                         # this step's waits after stage 1 (written before the
                         # members came to the last barrier), the previous
                         # step's after stage 2 (before the one before)
@@ -812,6 +810,10 @@ class Simulation:
                     g += 1
                     self._team_barrier(g)
                     st = self.team_status[None]
+                    if ti.static(self.serial_rebuild):
+                        if st == 1:                # a list rebuild alone is due: all members build
+                            g = self._team_rebuild(w, g)
+                            st = self.team_status[None]
                     done += 1
                 if w == 0:
                     self.status[None] = self.team_raw[None]      # as _step_kernel leaves it
@@ -819,20 +821,77 @@ class Simulation:
         return self.fused_out[None]
 
     @ti.func
+    def _team_rebuild(self, w, g):
+        """Member w's part of a list rebuild in the team step, where a rebuild
+        alone is due (status 1) and the rebuild is serial
+        (runtime.serial_rebuild): the parts of _rebuild_stages in their
+        order, the loops over the bodies shared by stage 2's shares, with a
+        barrier wherever a part reads what another member wrote (the old
+        lists and reverse counts, then the partners' reverse entries). The
+        binning stays with member 0. Member 0 then sets team_status as
+        _rebuild_in_launch does. The lists are those of _rebuild_stages:
+        each half list is built and sorted by its own body, and each
+        reverse list sorted, whatever order the members added to it.
+        (Before session 21, member 0 built all the lists while the others
+        waited: about 1 ms a rebuild for 4,000 spheres, 3-8 rebuilds in
+        300 steps.) Returns the member's barrier count."""
+        lo = self.team_split[1, w]
+        hi = self.team_split[1, w + 1]
+        if w == 0:
+            self._rebuild_begin()
+        self._rebuild_save(lo, hi)
+        if w == 0:
+            self._rebuild_bin()
+        g += 1
+        self._team_barrier(g)
+        self._rebuild_lists(lo, hi)
+        g += 1
+        self._team_barrier(g)
+        if w == 0:
+            code = 1                     # the lists overflowed: the host rebuilds and raises
+            if self._overflowed() == 0:
+                code = 0
+                self.team_rebuilds[None] += 1
+            self.team_status[None] = code
+            self._rebuild_end()
+        self._rebuild_sort(lo, hi)
+        g += 1
+        self._team_barrier(g)
+        return g
+
+    @ti.func
     def _rebuild_stages(self):
         """The list rebuild: its loops are parallel where called at a kernel's
         top level (_rebuild_kernel), serial inside a serial loop
         (_rebuild_serial_kernel, where Taichi also turns the atomics into
-        plain loads and stores)."""
-        skin = self.skin[None]
+        plain loads and stores). The team step runs the same parts with its
+        members sharing the loops over the bodies (_team_rebuild)."""
+        self._rebuild_begin()
+        self._rebuild_save(0, self.n)
+        self._rebuild_bin()
+        self._rebuild_lists(0, self.n)
+        self._rebuild_sort(0, self.n)
+        self._rebuild_end()
+
+    @ti.func
+    def _rebuild_begin(self):
         for k in range(3):
             self.overflow[k] = 0
         # the drift the list-validity test measures from (motion.move_body):
         # the midrange of the bodies' velocities now (min, max: order independent)
         self.v_lo[None] = ti.Vector([1e300, 1e300, 1e300])
         self.v_hi[None] = ti.Vector([-1e300, -1e300, -1e300])
-        for i in range(self.n):
+
+    @ti.func
+    def _rebuild_save(self, lo, hi):
+        for i in range(lo, hi):
             neighbours.save_old_lists(self, i)
+
+    @ti.func
+    def _rebuild_bin(self):
+        """The bodies into the grid's cells (cell_start, cell_items; the
+        order within a cell may depend on the threads, the lists built from
+        it do not: they are sorted) and the bodies' velocity range."""
         for c in range(self.n_cells):
             self.cell_count[c] = 0
         for i in range(self.n):
@@ -855,14 +914,27 @@ class Simulation:
             if c >= 0:
                 r = ti.atomic_add(self.cell_count[c], 1)
                 self.cell_items[self.cell_start[c] + r] = i
-        for i in range(self.n):
+
+    @ti.func
+    def _rebuild_lists(self, lo, hi):
+        """The lists of bodies lo to hi - 1; each adds its reverse entries to
+        its partners' lists (atomics: in any order, which _rebuild_sort
+        then fixes)."""
+        skin = self.skin[None]
+        for i in range(lo, hi):
             if self.body_active[i] == 1:
                 neighbours.build_lists(self, i, skin)
             else:
                 self.pair_count[i] = 0
                 self.spair_count[i] = 0
-        for i in range(self.n):
+
+    @ti.func
+    def _rebuild_sort(self, lo, hi):
+        for i in range(lo, hi):
             neighbours.sort_reverse(self, i)
+
+    @ti.func
+    def _rebuild_end(self):
         self.drift_v[None] = ti.Vector([0.0, 0.0, 0.0])
         if self.v_lo[None][0] <= self.v_hi[None][0]:
             self.drift_v[None] = 0.5 * (self.v_lo[None] + self.v_hi[None])
