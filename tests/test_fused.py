@@ -247,30 +247,34 @@ def test_pair_sum_scale_is_the_largest_safe_power_of_two():
 
 
 _PIN_SCRIPT = r"""
-import json, os
+import json, os, sys
 import ticeboom
 from ticeboom import runtime
-ticeboom.init("cpu", threads=2)
+ticeboom.init("cpu", threads=int(sys.argv[1]))
 pool = runtime.pinned_threads()
 print(json.dumps([sorted(os.sched_getaffinity(t)) for t in pool]))
 """
 
 
 def test_pool_threads_are_pinned_to_cores_of_their_own():
-    # The team step's members must not share a core (runtime.pin_pool_threads);
-    # TICEBOOM_PIN=0 leaves the scheduler free.
+    # With a thread for each usable core, the team step's members must not
+    # share a core (runtime.pin_pool_threads); TICEBOOM_PIN=0, or fewer
+    # threads than cores, leaves the scheduler free.
     import json
     import os
     import subprocess
     import sys
-    if len(os.sched_getaffinity(0)) < 2:
+    cores = os.sched_getaffinity(0)
+    if len(cores) < 2:
         pytest.skip("needs two usable cores")
-    got = {}
-    for mode in ("1", "0"):
-        out = subprocess.run([sys.executable, "-c", _PIN_SCRIPT], check=True, timeout=300, capture_output=True,
-                             text=True, env=dict(os.environ, TICEBOOM_PIN=mode))
-        got[mode] = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got["0"] == []
-    assert len(got["1"]) == 2 and all(len(c) == 1 for c in got["1"])
-    assert got["1"][0] != got["1"][1]
-    assert set(got["1"][0] + got["1"][1]) <= os.sched_getaffinity(0)
+
+    def pinned(mode, threads):
+        out = subprocess.run([sys.executable, "-c", _PIN_SCRIPT, str(threads)], check=True, timeout=300,
+                             capture_output=True, text=True, env=dict(os.environ, TICEBOOM_PIN=mode))
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    got = pinned("1", len(cores))
+    assert len(got) == len(cores) and all(len(c) == 1 for c in got)
+    assert {c[0] for c in got} == cores                      # one core each, every core once
+    assert pinned("0", len(cores)) == []
+    assert pinned("1", len(cores) - 1) == []

@@ -102,20 +102,24 @@ def pin_pool_threads() -> list[int]:
     launch took several ms that way (a 300-step launch of 4,000 settled
     spheres: 1.3-1.5 million polls at its first barriers, against at most
     about 50,000 pinned), and 100-step launches took 428-530 against
-    432-736 us a step. The pool's threads are found by a probe: one task
+    433-736 us a step. The pool's threads are found by a probe: one task
     per thread, each spinning until all have arrived (so each runs on a
-    thread of its own) and then for about 10 ms; the threads whose CPU time
-    grew by that are the pool's. Only where the pool has 2 to as many
-    threads as usable cores (more would share cores anyway); on Linux (the
-    probe reads /proc); TICEBOOM_PIN=0 turns it off. Pinning changes no
-    result: the work and its order do not depend on which core runs it.
-    Returns the pinned thread ids ([] where nothing was pinned)."""
+    thread of its own) and then for some ms; the threads whose CPU time
+    grew by that, and clearly more than any other thread's, are the pool's.
+    Only where the pool has one thread for each core this process may use
+    (2 or more; `threads` left at its default, all): a process given fewer
+    threads than cores leaves them to the scheduler, which balances it
+    against other processes (several sweep workers of two threads each on
+    a larger machine would otherwise all be pinned to the same two cores).
+    On Linux (the probe reads /proc); TICEBOOM_PIN=0 turns it off. Pinning
+    changes no result: the work and its order do not depend on which core
+    runs it. Returns the pinned thread ids ([] where nothing was pinned)."""
     if os.environ.get("TICEBOOM_PIN", "1") == "0":
         return []
     try:
         cpus = sorted(os.sched_getaffinity(0))
         t = cpu_threads()
-        if t < 2 or t > len(cpus) or not _thread_runtimes():
+        if t < 2 or t != len(cpus) or not _thread_runtimes():
             return []
         # [0]: arrivals; [TEAM_LINE]: 0, then the members and the spin;
         # [(m + 2) TEAM_LINE]: member m's own count (a cache line of its own)
@@ -149,6 +153,8 @@ def pin_pool_threads() -> list[int]:
         main = threading.get_native_id()
         grown = sorted(((after[k] - before.get(k, 0), k) for k in after if k != main), reverse=True)
         if len(grown) < t or grown[t - 1][0] < 2_000_000:     # not t clear workers (under 2 ms each)
+            return []
+        if len(grown) > t and grown[t][0] > grown[t - 1][0] // 2:   # another thread as busy: not clear which
             return []
         pool = [k for _, k in grown[:t]]
         for slot, k in enumerate(pool):
