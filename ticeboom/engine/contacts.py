@@ -290,7 +290,7 @@ def sphere_pairs(s: ti.template(), i, hi, xi, vi, wi, R2i, mi, scale, half_inv_k
     one pair's chain with the next pair's only where the loop is short
     enough for both to be in flight: on a settled 4,000-sphere pack one
     thread's stage 1 took 0.68-0.69 ms in three passes, 0.75-0.76 in two
-    (law, then sums) and 0.81-0.82 in one (docs/performance.md, session
+    (law, then sums) and 0.80-0.82 in one (docs/performance.md, session
     20). The slots keep the force and n x F_t, from which the sums and the
     gather form both moments ((cp - x) x F = -(R2 - delta/2) n x F_t for
     either sphere, contact_frame). Returns i's share (f_own, t_own), the
@@ -360,10 +360,11 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
     bodies, lo = 0, hi = n), every reaction goes to its accumulator.
     keep = 1: also store each disk pair's force and lever arm in its slot
     for the host (Simulation.contacts); a launch of many steps keeps them in
-    its last step only (nothing else reads them but the gather): a settled
-    4,000-sphere step on one thread took 712-774 us against 738-800
-    (docs/performance.md, session 16). A scene of spheres stores them
-    every step, for the second pass that sums them."""
+    its last step only (nothing else reads them but the gather; session
+    16 measured the saving on spheres, 712-774 against 738-800 us a
+    settled 4,000-sphere step, docs/performance.md). Since session 20 a
+    scene of spheres stores them every step, for the pass that sums them
+    (sphere_pairs), so keep governs disk pairs only."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)
