@@ -652,9 +652,17 @@ class Simulation:
         rebuilds and raises)."""
         if st == 1:
             self._rebuild_stages()
-            if self._overflowed() == 0:
-                st = 0
-                self.team_rebuilds[None] += 1
+            st = self._built_in_launch(st)
+        return st
+
+    @ti.func
+    def _built_in_launch(self, st):
+        """After lists built in a launch: count them in team_rebuilds and
+        return 0, unless they overflowed (st is returned: the host then
+        rebuilds and raises)."""
+        if self._overflowed() == 0:
+            st = 0
+            self.team_rebuilds[None] += 1
         return st
 
     @ti.func
@@ -828,10 +836,11 @@ class Simulation:
         order, the loops over the bodies shared by stage 2's shares, with a
         barrier wherever a part reads what another member wrote (the old
         lists and reverse counts, then the partners' reverse entries). The
-        binning stays with member 0. Member 0 then sets team_status as
-        _rebuild_in_launch does. The lists are those of _rebuild_stages:
-        each half list is built and sorted by its own body, and each
-        reverse list sorted, whatever order the members added to it.
+        binning stays with member 0. Member 0 then sets team_status
+        (_built_in_launch), as _rebuild_in_launch does. The lists are those
+        of _rebuild_stages: each half list is built and sorted by its own
+        body, and each reverse list sorted, whatever order the members
+        added to it.
         (Before session 21, member 0 built all the lists while the others
         waited: about 1 ms a rebuild for 4,000 spheres, 3-8 rebuilds in
         300 steps.) Returns the member's barrier count."""
@@ -848,11 +857,7 @@ class Simulation:
         g += 1
         self._team_barrier(g)
         if w == 0:
-            code = 1                     # the lists overflowed: the host rebuilds and raises
-            if self._overflowed() == 0:
-                code = 0
-                self.team_rebuilds[None] += 1
-            self.team_status[None] = code
+            self.team_status[None] = self._built_in_launch(1)
             self._rebuild_end()
         self._rebuild_sort(lo, hi)
         g += 1
