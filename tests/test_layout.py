@@ -87,3 +87,25 @@ def test_simulation_fields_are_laid_out_for_the_step(sphere):
             assert _record_id(sim.body_n) != _record_id(sim.body_x)
     finally:
         sim.release()
+
+
+@pytest.mark.parametrize("sphere", [True, False])
+def test_cfg_optimisation_is_chosen_by_the_scene(sphere, monkeypatch):
+    # Taichi's CFG passes are set before a Simulation's kernels compile: on
+    # for a scene of spheres, off where the narrow phase makes the step
+    # kernel large (runtime.cfg_optimization); TICEBOOM_CFG_OPT forces it.
+    from ticeboom import runtime
+    cfg = ti.lang.impl.current_cfg()
+    monkeypatch.delenv("TICEBOOM_CFG_OPT", raising=False)
+    sim = dense_pack(64, sphere=sphere).build()
+    try:
+        assert cfg.cfg_optimization == sphere
+        cfg.cfg_optimization = not sphere            # as another Simulation of the process may leave it
+        sim.advance(0)
+        assert cfg.cfg_optimization == sphere
+        for mode in ("0", "1"):
+            monkeypatch.setenv("TICEBOOM_CFG_OPT", mode)
+            assert runtime.cfg_optimization(sphere) == (mode == "1")
+    finally:
+        sim.release()
+        cfg.cfg_optimization = True

@@ -23,6 +23,34 @@ def compile_options() -> dict:
     return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "1") != "0")
 
 
+def cfg_optimization(spheres_only: bool) -> bool:
+    """Taichi's control-flow-graph optimisation (store-to-load forwarding,
+    dead stores) for the kernels of a scene? Its reaching-definition and
+    liveness analyses grow faster than the kernel: the step kernel of a
+    scene with disks (the narrow phase inlined) spent most of its compile
+    in them. Measured on the 2-vCPU VM of docs/performance.md (session 22),
+    cold compiles with it on / off: 108 / 16 s for the bench's disk step on
+    one thread, 131 / 25 s on two, 8.5 / 4.7 s for the sphere step; the
+    full flume case (two threads, to rest) 401 / 138 s of wall time cold,
+    119 / 115-123 s with its kernels cached; the same run bit for bit. The
+    sphere step ran about 5 % slower without it, so it stays on for scenes
+    of spheres only. TICEBOOM_CFG_OPT=1 or 0 forces it on or off.
+    Simulation sets it (set_cfg_optimization) before its kernels compile:
+    Taichi reads it when it compiles a kernel, and keys its kernel cache by
+    it."""
+    mode = os.environ.get("TICEBOOM_CFG_OPT", "auto")
+    if mode in ("0", "1"):
+        return mode == "1"
+    return bool(spheres_only)
+
+
+def set_cfg_optimization(on: bool):
+    """Set Taichi's cfg_optimization for the kernels compiled from now on
+    (cfg_optimization); no effect on kernels already compiled."""
+    if _state["arch"] is not None:
+        ti.lang.impl.current_cfg().cfg_optimization = bool(on)
+
+
 def kernel_cache_dir() -> str | None:
     """Taichi's offline kernel cache, one folder per version of this
     package's source: ~/.cache/taichi/ticeboom-<hash of ticeboom/*.py>, so a

@@ -24,7 +24,8 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from ..runtime import TEAM_BLOCK, TEAM_LINE as LINE, fused_steps, serial_loads, serial_rebuild, team_steps
+from ..runtime import (TEAM_BLOCK, TEAM_LINE as LINE, cfg_optimization, fused_steps, serial_loads, serial_rebuild,
+                       set_cfg_optimization, team_steps)
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -226,6 +227,7 @@ class Simulation:
         self.team = team_steps(self.n, self.spheres_only)                 # CPU threads meeting at spin barriers (0: none)
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
         self.serial_loads = serial_loads()             # parallel CPU steps: static loads summed in stage 3
+        self.cfg_opt = cfg_optimization(self.spheres_only)   # Taichi's CFG passes for this scene's kernels
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -237,6 +239,7 @@ class Simulation:
 
     def _start(self):
         """Static data and the initial state into the fields; counters; first lists."""
+        set_cfg_optimization(self.cfg_opt)
         self.step_count = 0
         self.time = 0.0
         self._E0 = None
@@ -1008,6 +1011,7 @@ class Simulation:
         as exerted by the dynamic bodies on it; None if loads=False."""
         if not (isinstance(steps, (int, np.integer)) and steps >= 0):
             raise SceneError("steps", steps, "a non-negative integer")
+        set_cfg_optimization(self.cfg_opt)      # for the step kernels' first compile (runtime.cfg_optimization)
         rows = []
         dt = self.dt[None]
         done = 0
