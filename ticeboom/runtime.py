@@ -1,5 +1,4 @@
 """Taichi initialisation: called once per process, by the CLI or a test fixture."""
-from __future__ import annotations
 
 import os
 import threading
@@ -159,11 +158,8 @@ def pin_pool_threads() -> list[int]:
             ti.loop_config(block_dim=TEAM_BLOCK)
             for item in range(members * TEAM_BLOCK):
                 if item % TEAM_BLOCK == 0:
-                    ti.atomic_add(arrived[0], 1)
-                    z = arrived[TEAM_LINE]              # 0, read at run time (the polls are not folded away)
-                    polls = 0
-                    while ti.atomic_add(arrived[0], z) < members and polls < (1 << 30):
-                        polls += 1
+                    z = arrived[TEAM_LINE]              # 0, read at run time
+                    arrive_and_wait(arrived, 0, z, members)
                     own = (item // TEAM_BLOCK + 2) * TEAM_LINE
                     for _ in range(ti.cast(arrived[TEAM_LINE + 3], ti.i32)):     # some ms of CPU time on this thread
                         ti.atomic_add(arrived[own], z + 1)
@@ -190,6 +186,28 @@ def pin_pool_threads() -> list[int]:
         return pool
     except (OSError, AttributeError):
         return []
+
+
+SPIN_CAP = 1 << 30     # polls (seconds) before a spin barrier gives up (arrive_and_wait)
+
+
+@ti.func
+def arrive_and_wait(bar: ti.template(), idx, z, target):
+    """One arrival at the spin barrier bar[idx] (an i64 field entry on a
+    cache line of its own), then polls until target arrivals in all. Each
+    poll is an atomic add of z, a zero read at run time: a locked
+    read-modify-write on x86-64, which the CPU keeps in order with every
+    other load and store, and which the compiler cannot fold away. Gives up
+    after SPIN_CAP polls. Returns the polls (above SPIN_CAP: gave up). The
+    team step's barrier (Simulation._team_barrier) and the probe of
+    pin_pool_threads."""
+    ti.atomic_add(bar[idx], 1)
+    polls = 0
+    while ti.atomic_add(bar[idx], z) < target:
+        polls += 1
+        if polls > SPIN_CAP:
+            break
+    return polls
 
 
 def pinned_threads() -> list[int]:

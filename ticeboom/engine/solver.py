@@ -24,8 +24,8 @@ import taichi as ti
 
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
-from ..runtime import (TEAM_BLOCK, TEAM_LINE as LINE, cfg_optimization, fused_steps, serial_loads, serial_rebuild,
-                       set_cfg_optimization, team_steps)
+from ..runtime import (SPIN_CAP, TEAM_BLOCK, TEAM_LINE as LINE, arrive_and_wait, cfg_optimization, fused_steps,
+                       serial_loads, serial_rebuild, set_cfg_optimization, team_steps)
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -679,14 +679,9 @@ class Simulation:
         bit). A member that waits about 2^30 polls (seconds) flags status 16
         and goes on; the host then stops the run. Returns the polls (at most
         about 3.5 ns each on the VM of docs/performance.md)."""
-        ti.atomic_add(self.team_bar[LINE], 1)
-        z = self.team_zero[None]
-        polls = 0
-        while ti.atomic_add(self.team_bar[LINE], z) < g * self.team:
-            polls += 1
-            if polls > (1 << 30):
-                ti.atomic_or(self.status[None], 16)
-                break
+        polls = arrive_and_wait(self.team_bar, LINE, self.team_zero[None], g * self.team)
+        if polls > SPIN_CAP:
+            ti.atomic_or(self.status[None], 16)
         return polls
 
     @ti.func
