@@ -206,32 +206,66 @@ import ticeboom
 ticeboom.init("cpu", threads=2)
 from ticeboom.builder import Numerics
 from ticeboom.packs import dense_pack
-sim = dense_pack(600, sphere=True, numerics=Numerics(dt=1e-3, sphere_orientation=False)).build()
+skin = float(sys.argv[2]) if len(sys.argv) > 2 else None
+numerics = Numerics(dt=1e-3, sphere_orientation=False, **({"skin": skin} if skin else {}))
+sim = dense_pack(600, sphere=True, numerics=numerics).build()
 sim.advance(400, loads=False)
 arrays, host = sim.full_state()
-np.savez(sys.argv[1], team=sim.team, **arrays)
+np.savez(sys.argv[1], team=sim.team, slot_buffers=sim.slot_buffers, **arrays)
 """
+
+
+def _sphere_runs(tmp_path, envs: dict, skin: str = "") -> dict:
+    """_TEAM_SPHERES in a subprocess for each named environment."""
+    import os
+    import subprocess
+    import sys
+    runs = {}
+    for name, env in envs.items():
+        out = tmp_path / f"spheres_{name}.npz"
+        subprocess.run([sys.executable, "-c", _TEAM_SPHERES, str(out)] + ([skin] if skin else []), check=True,
+                       timeout=600, env=dict(os.environ, **env))
+        runs[name] = dict(np.load(out))
+    return runs
+
+
+def _same_run(a: dict, b: dict):
+    for k in a:
+        if k not in ("team", "slot_buffers"):
+            assert np.array_equal(a[k], b[k]), k
 
 
 def test_team_steps_of_spheres_give_the_run_of_one_launch_per_step(tmp_path):
     # A scene of spheres keeps n x F_t per slot (contact_law.sphere_moment):
     # the team's members scatter within their shares and gather the pairs
     # whose owner lies in another share; one launch per step gathers all.
-    import os
-    import subprocess
-    import sys
-    runs = {}
-    for mode in ("always", "0"):
-        out = tmp_path / f"spheres_{mode}.npz"
-        subprocess.run([sys.executable, "-c", _TEAM_SPHERES, str(out)], check=True, timeout=600,
-                       env=dict(os.environ, TICEBOOM_TEAM=mode))
-        runs[mode] = dict(np.load(out))
+    runs = _sphere_runs(tmp_path, {"always": dict(TICEBOOM_TEAM="always"), "0": dict(TICEBOOM_TEAM="0")})
     team, one = runs["always"], runs["0"]
     assert int(team["team"]) == 2 and int(one["team"]) == 0
+    assert not team["slot_buffers"] and not one["slot_buffers"]       # 600 spheres: in the slots
     assert np.abs(team["body_w"]).max() > 0.1 and (team["pair_delta"] > 0).sum() > 600
-    for k in team:
-        if k != "team":
-            assert np.array_equal(team[k], one[k]), k
+    _same_run(team, one)
+
+
+def test_sphere_pair_results_in_local_buffers_give_the_same_run(tmp_path):
+    # runtime.slot_buffers (large sphere scenes): the passes of
+    # contacts.sphere_pairs hand their results on in local buffers and
+    # store them in the slots only for the gather (a partner in a later
+    # member's share) and the host (a launch's last step). Forced on for
+    # 600 spheres (rounds of SPHERE_CHUNK = 8 slots: with a skin of 0.1 m
+    # bodies with more pairs than that take two rounds), against the slots, on two threads in the
+    # team step, one serial launch of many steps and one launch per step.
+    runs = _sphere_runs(tmp_path, {
+        "slots": dict(TICEBOOM_TEAM="0", TICEBOOM_SLOT_BUFFERS="0"),
+        "team": dict(TICEBOOM_TEAM="always", TICEBOOM_SLOT_BUFFERS="1"),
+        "serial": dict(TICEBOOM_TEAM="0", TICEBOOM_SLOT_BUFFERS="1"),
+        "per_step": dict(TICEBOOM_FUSED_STEPS="0", TICEBOOM_SLOT_BUFFERS="1")}, skin="0.1")
+    ref = runs["slots"]
+    assert not ref["slot_buffers"] and int(runs["team"]["team"]) == 2
+    assert (ref["pair_count"] > 8).any() and (ref["pair_delta"] > 0).sum() > 600
+    for name in ("team", "serial", "per_step"):
+        assert runs[name]["slot_buffers"], name
+        _same_run(runs[name], ref)
 
 
 def test_pair_sum_scale_is_the_largest_safe_power_of_two():

@@ -43,6 +43,26 @@ def cfg_optimization(spheres_only: bool) -> bool:
     return bool(spheres_only)
 
 
+SLOT_BUFFER_MIN_BODIES = 10000     # runtime.slot_buffers: spheres from this many bodies
+
+
+def slot_buffers(n_bodies: int, spheres_only: bool) -> bool:
+    """Hand a sphere's pair results between the three passes of
+    contacts.sphere_pairs in local buffers, storing them in the pair's slot
+    only where the gather or the host reads them? For scenes of spheres of
+    at least SLOT_BUFFER_MIN_BODIES bodies on a CPU, whose slots no longer
+    fit the caches: on the 2-vCPU VM of docs/performance.md (session 23,
+    both versions in one process, 200-step rounds alternated) 16,000
+    settled spheres took 1.10 (one thread) and 1.12 (two) times less a step
+    with the buffers, while 1,000 and 4,000, whose slots stay in cache, were
+    5-15 % slower with them. The same run bit for bit either way.
+    TICEBOOM_SLOT_BUFFERS=1/0 forces it on/off."""
+    mode = os.environ.get("TICEBOOM_SLOT_BUFFERS", "auto")
+    if mode in ("0", "1"):
+        return spheres_only and mode == "1"
+    return spheres_only and _state["arch"] in ("x64", "arm64") and n_bodies >= SLOT_BUFFER_MIN_BODIES
+
+
 def set_cfg_optimization(on: bool):
     """Set Taichi's cfg_optimization for the kernels compiled from now on
     (cfg_optimization); no effect on kernels already compiled."""

@@ -25,7 +25,7 @@ import taichi as ti
 from ..builder import SceneData
 from ..errors import ContactOverflowError, InstabilityError, SceneError
 from ..runtime import (SPIN_CAP, TEAM_BLOCK, TEAM_LINE as LINE, arrive_and_wait, cfg_optimization, fused_steps,
-                       serial_loads, serial_rebuild, set_cfg_optimization, team_steps)
+                       serial_loads, serial_rebuild, set_cfg_optimization, slot_buffers, team_steps)
 from . import contacts, motion, neighbours, water
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
@@ -228,6 +228,7 @@ class Simulation:
         self.serial_rebuild = serial_rebuild(self.n)   # the list rebuild as one serial task
         self.serial_loads = serial_loads()             # parallel CPU steps: static loads summed in stage 3
         self.cfg_opt = cfg_optimization(self.spheres_only)   # Taichi's CFG passes for this scene's kernels
+        self.slot_buffers = slot_buffers(self.n, self.spheres_only)   # sphere pair results on the stack
         w = scene.water
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
@@ -1206,12 +1207,13 @@ class Simulation:
         energy reference). restore() puts it back bit for bit.
         The pair forces and arms kept for the host (contacts) are those of
         the last step; a slot beyond its body's pair count is unused, and is
-        given as 0 there (a launch of many steps writes them in its last step
-        only: contacts.body_contacts), so the state does not depend on how
-        the steps were launched."""
+        given as 0 there, as is its overlap (a launch of many steps writes
+        them in its last step only: contacts.body_contacts,
+        contacts.sphere_pairs), so the state does not depend on how the
+        steps were launched."""
         arrays = {k: f.to_numpy() for k, f in self._fields().items()}
         live = np.arange(self.max_pairs)[None, :] < arrays["pair_count"][:, None]
-        for k in ("pair_force", "pair_arm_a"):
+        for k in ("pair_force", "pair_arm_a", "pair_delta"):
             if arrays[k].shape[:2] == live.shape:
                 arrays[k][~live] = 0.0
         return arrays, {k: getattr(self, k) for k in self._HOST}
