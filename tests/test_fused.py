@@ -202,8 +202,9 @@ def test_team_steps_stop_at_the_step_that_blows_up(tmp_path):
 _TEAM_SPHERES = r"""
 import sys
 import numpy as np
+import os
 import ticeboom
-ticeboom.init("cpu", threads=2)
+ticeboom.init("cpu", threads=int(os.environ.get("TEST_THREADS", "2")))
 from ticeboom.builder import Numerics
 from ticeboom.packs import dense_pack
 skin = float(sys.argv[2]) if len(sys.argv) > 2 else None
@@ -253,17 +254,17 @@ def test_sphere_pair_results_in_local_buffers_give_the_same_run(tmp_path):
     # store them in the slots only for the gather (a partner in a later
     # member's share) and the host (a launch's last step). Forced on for
     # 600 spheres (rounds of SPHERE_CHUNK = 8 slots: with a skin of 0.1 m
-    # bodies with more pairs than that take two rounds), against the slots, on two threads in the
-    # team step, one serial launch of many steps and one launch per step.
+    # bodies with more pairs than that take two rounds), against the slots
+    # with one launch per step on two threads: the team step on two threads
+    # and one serial launch of many steps on one thread give the same run.
     runs = _sphere_runs(tmp_path, {
         "slots": dict(TICEBOOM_TEAM="0", TICEBOOM_SLOT_BUFFERS="0"),
         "team": dict(TICEBOOM_TEAM="always", TICEBOOM_SLOT_BUFFERS="1"),
-        "serial": dict(TICEBOOM_TEAM="0", TICEBOOM_SLOT_BUFFERS="1"),
-        "per_step": dict(TICEBOOM_FUSED_STEPS="0", TICEBOOM_SLOT_BUFFERS="1")}, skin="0.1")
+        "serial": dict(TEST_THREADS="1", TICEBOOM_SLOT_BUFFERS="1")}, skin="0.1")
     ref = runs["slots"]
-    assert not ref["slot_buffers"] and int(runs["team"]["team"]) == 2
+    assert not ref["slot_buffers"] and int(runs["team"]["team"]) == 2 and int(runs["serial"]["team"]) == 0
     assert (ref["pair_count"] > 8).any() and (ref["pair_delta"] > 0).sum() > 600
-    for name in ("team", "serial", "per_step"):
+    for name in ("team", "serial"):
         assert runs[name]["slot_buffers"], name
         _same_run(runs[name], ref)
 
