@@ -53,8 +53,8 @@ def slot_buffers(n_bodies: int, spheres_only: bool) -> bool:
     at least SLOT_BUFFER_MIN_BODIES bodies on a CPU, whose slots no longer
     fit the caches: on the 2-vCPU VM of docs/performance.md (session 23,
     both versions in one process, 200-step rounds alternated) 16,000
-    settled spheres took 1.10 (one thread) and 1.12 (two) times less a step
-    with the buffers, while 1,000 and 4,000, whose slots stay in cache, were
+    settled spheres took 1.09-1.10 (one thread) and 1.04-1.12 (two) times
+    less a step with the buffers, while 1,000 and 4,000, whose slots stay in cache, were
     5-15 % slower with them. The same run bit for bit either way.
     TICEBOOM_SLOT_BUFFERS=1/0 forces it on/off."""
     mode = os.environ.get("TICEBOOM_SLOT_BUFFERS", "auto")
