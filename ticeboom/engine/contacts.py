@@ -394,8 +394,9 @@ def _sphere_law(s: ti.template(), i, k, j, delta, n, from_slot: ti.template(), x
     """sphere_pairs' second pass for slot k of body i (partner j, overlap
     delta [m], normal n; from_slot: j and n read from the slot, where the
     first pass left them, only if the pair touches): the law of Eqs. 1-3
-    (resolve), the new history F_t stored in the slot. Returns the force on i [N], n x F_t [N], the
-    overlap (0 if apart), the damping power [W] and the slip energy [J]."""
+    (resolve), the new history F_t stored in the slot. Returns the force
+    on i [N], n x F_t [N], the overlap (0 if apart), the damping power [W]
+    and the slip energy [J]."""
     ft_old = s.pair_ft[i, k]
     f = vec3(0.0)
     ft = vec3(0.0)
