@@ -183,8 +183,6 @@ def short_runs(tmp_path_factory):
     return out
 
 
-@pytest.mark.slow
-@pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_boom_crossings_under_and_over():
     """The boom line runs through the log centres and the wall anchors; a
     floe that crosses it is under when its centre is below the logs' axis."""
@@ -202,6 +200,8 @@ def test_boom_crossings_under_and_over():
     assert over.tolist() == [False, True, False, False]
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_short_flume_partition_balance_and_outputs(short_runs):
     rough, d_rough = short_runs["rough"]
     smooth, _ = short_runs["smooth"]

@@ -110,17 +110,16 @@ def _fields(sim) -> dict:
 
 
 def snapshot(sim) -> dict:
-    """All device fields and the scalar host state of a Simulation."""
+    """All device fields and the scalar host state of a Simulation (its
+    field blocks, which hold compiled kernels, stay with it)."""
     import copy
     host = {k: copy.deepcopy(v) for k, v in vars(sim).items()
-            if isinstance(v, (bool, int, float, type(None), dict)) and not k.startswith("__")}
-    return dict(fields={k: f.to_numpy() for k, f in _fields(sim).items()}, host=host)
+            if isinstance(v, (bool, int, float, type(None), dict)) and not k.startswith("__") and k != "_blocks"}
+    return dict(fields=sim._field_block(tuple(_fields(sim))).to_numpy(), host=host)
 
 
 def restore(sim, snap: dict):
-    fields = _fields(sim)
-    for k, a in snap["fields"].items():
-        fields[k].from_numpy(a)
+    sim._field_block(tuple(snap["fields"])).from_numpy(snap["fields"])
     import copy
     for k, v in snap["host"].items():
         setattr(sim, k, copy.deepcopy(v))

@@ -27,6 +27,7 @@ from ..errors import ContactOverflowError, InstabilityError, SceneError
 from ..runtime import (SPIN_CAP, TEAM_BLOCK, TEAM_LINE as LINE, arrive_and_wait, cfg_optimization, fused_steps,
                        serial_loads, serial_rebuild, set_cfg_optimization, slot_buffers, team_steps)
 from . import contacts, motion, neighbours, water
+from .fieldio import FieldBlock
 from . import quaternion as quat
 from .kinds import EdgeRule, RotationScheme
 
@@ -138,7 +139,7 @@ class Simulation:
 
     _pool: dict = {}                  # released simulations by layout key (see create)
     _NOT_LAYOUT = {"scene", "step_count", "time", "_E0", "_ke_max", "_exchanged", "rebuild_count",
-                   "_key", "_tables"}
+                   "_key", "_tables", "_blocks"}
     _DATA_ARRAYS = {"_body_shape", "_col_start", "_col_items"}     # copied into fields: only their shapes matter
 
     def __init__(self, scene: SceneData):
@@ -162,8 +163,7 @@ class Simulation:
         sim = free.pop()
         for k, v in vars(plan).items():       # the same Python constants, the new scene's data
             setattr(sim, k, v)
-        for f in sim._fields(scratch=True).values():
-            f.fill(0)
+        sim._field_block(tuple(sim._fields(scratch=True))).zero()
         sim._start()
         return sim
 
@@ -450,47 +450,27 @@ class Simulation:
         self.load_hist = ti.field(i64, shape=(self.chunk, max(self.n_static, 1), 6))
 
     def _fill(self):
+        """The scene's static data and initial state into the fields, as one
+        FieldBlock copy (one kernel per element type, compiled once per
+        simulation, instead of one per field)."""
         sc, num, con = self.scene, self.scene.numerics, self.scene.contact
-        self.dt[None] = num.dt
-        self.kn[None] = con.kn
-        self.eta[None] = con.eta
-        self.kt[None] = con.kt_ratio * con.kn
-        self.face_angle[None] = num.face_angle
-        self.par_tol[None] = max(num.face_angle, 1e-9)
-        self.skin[None] = num.skin
-        self.kick[None] = 0.5
-        self.max_speed[None] = num.max_speed
-        self.max_overlap[None] = num.max_overlap
         scale = contacts.pair_sum_scale(con.kn, con.eta, float(max(sc.mu_flat.max(), sc.mu_edge.max())),
                                         2.0 * float(sc.R2.max()), float((sc.R1 + sc.R2).max()))
-        self.pair_fix[None], self.pair_unfix[None] = scale, 1.0 / scale
-        self.gravity[None] = sc.gravity
-        self.body_kind.from_numpy(sc.kind)
-        self.body_material.from_numpy(sc.material)
-        self.body_R1.from_numpy(sc.R1)
-        self.body_R2.from_numpy(sc.R2)
-        self.body_rho.from_numpy(sc.R1 + sc.R2)
-        self.body_mass.from_numpy(sc.mass)
-        self.body_inertia.from_numpy(sc.inertia)
-        self.mu_flat.from_numpy(sc.mu_flat)
-        self.mu_edge.from_numpy(sc.mu_edge)
+        v = dict(dt=num.dt, kn=con.kn, eta=con.eta, kt=con.kt_ratio * con.kn, face_angle=num.face_angle,
+                 par_tol=max(num.face_angle, 1e-9), skin=num.skin, kick=0.5, max_speed=num.max_speed,
+                 max_overlap=num.max_overlap, pair_fix=scale, pair_unfix=1.0 / scale, gravity=sc.gravity,
+                 body_kind=sc.kind, body_material=sc.material, body_R1=sc.R1, body_R2=sc.R2,
+                 body_rho=sc.R1 + sc.R2, body_mass=sc.mass, body_inertia=sc.inertia,
+                 mu_flat=sc.mu_flat, mu_edge=sc.mu_edge)
         if self.n_segs:
-            self.seg_a.from_numpy(sc.seg_a)
-            self.seg_b.from_numpy(sc.seg_b)
-            self.seg_radius.from_numpy(sc.seg_radius)
-            self.seg_material.from_numpy(sc.seg_material)
+            v.update(seg_a=sc.seg_a, seg_b=sc.seg_b, seg_radius=sc.seg_radius, seg_material=sc.seg_material)
         if self.n_planes:
-            self.plane_point.from_numpy(sc.plane_point)
-            self.plane_normal.from_numpy(sc.plane_normal)
-            self.plane_material.from_numpy(sc.plane_material)
-            self.plane_active.from_numpy(sc.plane_active)
-            self.plane_depth.from_numpy(sc.plane_depth)
-        self.col_start.from_numpy(self._col_start)
-        self.col_items.from_numpy(self._col_items)
-        self.body_active.from_numpy(np.ones(self.n, np.int32) if sc.active is None else sc.active.astype(np.int32))
-        self.body_tether.fill(-1)
-        self.body_roll_lock.from_numpy(np.zeros(self.n, np.int32) if sc.roll_lock is None
-                                       else sc.roll_lock.astype(np.int32))
+            v.update(plane_point=sc.plane_point, plane_normal=sc.plane_normal, plane_material=sc.plane_material,
+                     plane_active=sc.plane_active, plane_depth=sc.plane_depth)
+        v.update(col_start=self._col_start, col_items=self._col_items,
+                 body_active=np.ones(self.n, np.int32) if sc.active is None else sc.active,
+                 body_tether=np.full((self.n, 2), -1, np.int32),
+                 body_roll_lock=np.zeros(self.n, np.int32) if sc.roll_lock is None else sc.roll_lock)
         if self.n_tethers:
             slot = np.full((self.n_tethers, 2), -1, np.int32)
             slot[sc.tether_body < 0] = self.n_planes + self.n_segs + np.arange(self.n_anchors)
@@ -505,48 +485,40 @@ class Simulation:
                             raise SceneError(f"tether[{sc.tether_names[t]}]", f"body {b}",
                                              "a body may carry at most two tether ends")
                         bt[b, free[0]], side[b, free[0]] = t, e
-            self.teth_body.from_numpy(sc.tether_body)
-            self.teth_slot.from_numpy(slot)
-            self.teth_s.from_numpy(sc.tether_s)
-            self.teth_anchor.from_numpy(sc.tether_anchor)
-            self.teth_k.from_numpy(sc.tether_k)
-            self.teth_c.from_numpy(sc.tether_c)
-            self.teth_rest.from_numpy(sc.tether_rest)
-            self.body_tether.from_numpy(bt)
-            self.body_tether_side.from_numpy(side)
+            v.update(teth_body=sc.tether_body, teth_slot=slot, teth_s=sc.tether_s, teth_anchor=sc.tether_anchor,
+                     teth_k=sc.tether_k, teth_c=sc.tether_c, teth_rest=sc.tether_rest, body_tether=bt,
+                     body_tether_side=side)
         w = sc.water
         if w is not None:
-            self.rho_w[None] = w.rho
-            self.cd[None] = w.cd
-            self.vw[None] = w.vw
-            self.sec_x0[None] = w.x_range[0]
-            self.sec_dx[None] = w.dx
-            self.sec_width[None] = w.width
-        self.body_sec.fill(-1)
+            v.update(rho_w=w.rho, cd=w.cd, vw=w.vw, sec_x0=w.x_range[0], sec_dx=w.dx, sec_width=w.width)
+        v["body_sec"] = np.full(self.body_sec.shape, -1, np.int32)
         from ..shapes import capsule_mass_properties, disk_volume
-        vol = np.array([disk_volume(a, b) if k == 0 else capsule_mass_properties(a, b, 1.0).volume
-                        for k, a, b in zip(sc.kind, sc.R1, sc.R2)])
-        self.body_volume.from_numpy(vol)
+        v["body_volume"] = np.array([disk_volume(a, b) if k == 0 else capsule_mass_properties(a, b, 1.0).volume
+                                     for k, a, b in zip(sc.kind, sc.R1, sc.R2)])
         if self._tables:
-            self.body_shape.from_numpy(self._body_shape)
             T = np.zeros(self.tab.shape)
             for k, t in enumerate(self._tables):
                 T[k, :t.volume.shape[0], :t.volume.shape[1]] = np.stack([t.volume, t.b_t, t.b_n], -1)
-                self.tab_zc0[k] = t.zc[0]
-                self.tab_dzc[k] = t.zc[1] - t.zc[0]
-                self.tab_dtilt[k] = t.tilt[1] - t.tilt[0]
-                self.tab_nd[k] = t.volume.shape[0]
-                self.tab_nt[k] = t.volume.shape[1]
-            self.tab.from_numpy(T)
+            tabs = self._tables                  # (the tab_* fields have one entry per table)
+            v.update(body_shape=self._body_shape, tab=T,
+                     tab_zc0=np.array([t.zc[0] for t in tabs]), tab_dzc=np.array([t.zc[1] - t.zc[0] for t in tabs]),
+                     tab_dtilt=np.array([t.tilt[1] - t.tilt[0] for t in tabs]),
+                     tab_nd=np.array([t.volume.shape[0] for t in tabs]),
+                     tab_nt=np.array([t.volume.shape[1] for t in tabs]))
         else:
-            self.body_shape.fill(-1)
-        self.body_x.from_numpy(sc.x)
-        self.body_v.from_numpy(sc.v)
-        self.body_q.from_numpy(sc.q)
-        self.body_w.from_numpy(sc.w)
+            v["body_shape"] = np.full(self.body_shape.shape, -1, np.int32)
+        v.update(body_x=sc.x, body_v=sc.v, body_q=sc.q, body_w=sc.w, reuse=num.reuse_distance)
+        self._field_block(tuple(v)).from_numpy(v)
         self._update_derived()
-        self.reuse[None] = num.reuse_distance
         self._reset_reuse()
+
+    def _field_block(self, names: tuple[str, ...]) -> FieldBlock:
+        """A FieldBlock of the named fields, made once per simulation (a
+        pooled simulation keeps its blocks and their compiled kernels)."""
+        blocks = self.__dict__.setdefault("_blocks", {})
+        if names not in blocks:
+            blocks[names] = FieldBlock({k: getattr(self, k) for k in names})
+        return blocks[names]
 
     _REUSE_FIELDS = ("body_epoch", "pair_pa", "pair_pb", "old_pa", "old_pb", "pair_rel", "old_rel",
                      "pair_qr", "old_qr", "pair_epa", "pair_epb", "old_epa", "old_epb", "reuse_count", "reuse")
@@ -573,10 +545,9 @@ class Simulation:
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""
-        self.body_epoch.fill(0)
-        self.reuse_count.fill(0)
-        for f in (self.pair_epa, self.pair_epb, self.old_epa, self.old_epb):
-            f.fill(-1)
+        names = ("body_epoch", "reuse_count", "pair_epa", "pair_epb", "old_epa", "old_epb")
+        self._field_block(names).from_numpy({k: np.full(getattr(self, k).shape, 0 if k in names[:2] else -1)
+                                             for k in names})
 
     # ---------------------------------------------------------------- kernels
     @ti.func
@@ -1211,7 +1182,7 @@ class Simulation:
         them in its last step only: contacts.body_contacts,
         contacts.sphere_pairs), so the state does not depend on how the
         steps were launched."""
-        arrays = {k: f.to_numpy() for k, f in self._fields().items()}
+        arrays = self._field_block(tuple(self._fields())).to_numpy()
         live = np.arange(self.max_pairs)[None, :] < arrays["pair_count"][:, None]
         for k in ("pair_force", "pair_arm_a", "pair_delta"):
             if arrays[k].shape[:2] == live.shape:
@@ -1221,18 +1192,22 @@ class Simulation:
     def restore(self, arrays: dict[str, np.ndarray], host: dict):
         """Put back a full_state() of a simulation built from the same scene."""
         fields = self._fields()
+        block = self._field_block(tuple(fields))
+        shapes = {k: lay[2] + lay[3] for k, lay in block.layout.items()}     # as to_numpy's arrays
         arrays = {k: v for k, v in arrays.items() if k not in self._LEGACY_REUSE_FIELDS + self._SCRATCH_FIELDS}
+        now = None
         for k in self._TRANSIENT_FIELDS:       # written and read within one step: absent from older checkpoints
             if k not in arrays and k in fields:
-                arrays[k] = fields[k].to_numpy()
+                now = block.to_numpy() if now is None else now
+                arrays[k] = now[k]
         for k in self._WARM_FIELDS:            # older checkpoints: no warm starts
             if k not in arrays and k in fields:
-                arrays[k] = np.zeros_like(fields[k].to_numpy())
+                arrays[k] = np.zeros(shapes[k])
             elif k in fields and arrays[k].ndim == 2:
                 arrays[k] = warm_directions(arrays[k])
         for k in self._PLANE_FIELDS:           # older checkpoints: all planes listed
             if k not in arrays and k in fields:
-                arrays[k] = np.full_like(fields[k].to_numpy(), -1)
+                arrays[k] = np.full(shapes[k], -1, np.int32)
         missing = set(fields) - set(arrays)
         missing_reuse = bool(missing) and missing <= set(self._REUSE_FIELDS) and set(arrays) <= set(fields)
         if missing_reuse:        # a checkpoint written before the resting-pair shortcut: start it afresh
@@ -1241,9 +1216,9 @@ class Simulation:
             raise SceneError("checkpoint", sorted(set(arrays) ^ set(fields))[:5],
                              "the fields of a simulation built from the same scene and ticeboom version")
         for k, f in fields.items():
-            a, shape = arrays[k], tuple(f.to_numpy().shape)
+            a, shape = arrays[k], shapes[k]
             if k in self._unused:          # a scene of spheres before session 14 kept its arms
-                arrays[k] = a = f.to_numpy()
+                arrays[k] = a = np.zeros(shape)
             if a.shape != shape and self._slot_grown(a.shape, shape):
                 # numerics.max_neighbours raised on resume: slots beyond a body's
                 # pair count are unused (the next rebuild fills them), so the
@@ -1254,11 +1229,14 @@ class Simulation:
             elif a.shape != shape:
                 raise SceneError(f"checkpoint.{k}", a.shape,
                                  f"shape {shape}: a simulation built from the same scene")
-        for k, f in fields.items():
-            a = arrays[k]
-            if k in ("body_f_pair", "body_t_pair") and a.dtype != np.int64:   # f64 before session 15 (empty)
-                a = a.astype(np.int64)
-            f.from_numpy(a)
+        for k in ("body_f_pair", "body_t_pair"):
+            if k in arrays and arrays[k].dtype != np.int64:   # f64 before session 15 (empty)
+                arrays[k] = arrays[k].astype(np.int64)
+        if missing_reuse:
+            for k, f in fields.items():
+                f.from_numpy(arrays[k])
+        else:
+            block.from_numpy(arrays)
         self._update_derived()
         for k in self._HOST:
             setattr(self, k, host[k])
