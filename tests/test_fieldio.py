@@ -30,12 +30,14 @@ def _random_like(f, rng):
     return rng.standard_normal(shape)
 
 
-def test_field_block_copies_as_to_numpy_and_from_numpy():
+@pytest.mark.parametrize("serial", [True, False])       # one serial task (a CPU's), a loop per field (a GPU's)
+def test_field_block_copies_as_to_numpy_and_from_numpy(serial):
     rng = np.random.default_rng(5)
     fields = _fields()
     for f in fields.values():
         f.from_numpy(_random_like(f, rng))
-    block = FieldBlock(fields)
+    block = FieldBlock(fields, serial=serial)
+    assert block.serial == serial
     got = block.to_numpy()
     assert list(got) == list(fields)
     for k, f in fields.items():

@@ -99,6 +99,7 @@ def _profile_init(threads: int):
     """ti.init as ticeboom.init does, plus the kernel profiler (own process)."""
     import taichi as ti
     from . import runtime
+    runtime.short_source_positions(os.environ.get("TICEBOOM_SOURCE_EXCERPTS", "0") != "1")
     ti.init(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, log_level=ti.WARN, fast_math=False,
             cpu_max_num_threads=int(threads), kernel_profiler=True, **runtime.compile_options(),
             **runtime.kernel_cache_options())

@@ -102,6 +102,34 @@ def kernel_cache_options() -> dict:
     return dict(offline_cache=True, **({"offline_cache_file_path": cache} if cache else {}))
 
 
+def short_source_positions(on: bool = True) -> bool:
+    """Taichi's front end records, for every node of a kernel's Python
+    source, its position for error messages: file, line and function, then
+    the source line and a row of carets, wrapped by textwrap. On the
+    engine's step kernel that formatting was 60 % of the front end (6.3
+    against 2.5 s for a 48-disk scene's step, 14.1 against 8.9 s its first
+    step with the LLVM compile; docs/performance.md, session 24). With `on`
+    the record is the file, line and function alone, which is what a
+    kernel's compile error then names; TICEBOOM_SOURCE_EXCERPTS=1 (or
+    init(debug=True)) keeps Taichi's own. Returns whether the short form is
+    in use (False also where this Taichi has no such method)."""
+    from taichi.lang.ast import ast_transformer_utils as u
+    ctx = getattr(u, "ASTTransformerContext", None)
+    if ctx is None or not hasattr(ctx, "get_pos_info"):
+        return False
+    if "_taichi_get_pos_info" not in _state:
+        _state["_taichi_get_pos_info"] = ctx.get_pos_info
+    if not on:
+        ctx.get_pos_info = _state["_taichi_get_pos_info"]
+        return False
+
+    def get_pos_info(self, node):
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}\n'
+
+    ctx.get_pos_info = get_pos_info
+    return True
+
+
 def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bool = False) -> str:
     """Initialise Taichi once (f64, fast_math off). arch: cpu (default), cuda, vulkan, metal,
     gpu; threads: CPU threads (default: all). Returns the arch in use.
@@ -117,6 +145,7 @@ def init(arch: str = "cpu", threads: int | None = None, seed: int = 0, debug: bo
     if threads:
         kw["cpu_max_num_threads"] = int(threads)
     kw.update(kernel_cache_options())
+    short_source_positions(not debug and os.environ.get("TICEBOOM_SOURCE_EXCERPTS", "0") != "1")
     ti.init(**kw)
     got = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
     if arch not in ("cpu", "gpu") and got != arch:
@@ -320,4 +349,13 @@ def serial_loads() -> bool:
     native and whose serial stage is one thread. (The fused serial step
     records them as it goes, contacts.loads_inline.) Both give the same
     integers."""
+    return _state["arch"] in ("x64", "arm64")
+
+
+def serial_copies() -> bool:
+    """Copy many fields to and from numpy in one serial task
+    (engine.fieldio.FieldBlock)? On a CPU, where one compiled function
+    instead of a loop task per field compiles faster and a serial copy of
+    tens of MB takes milliseconds; not on a GPU, whose serial task is one
+    thread."""
     return _state["arch"] in ("x64", "arm64")

@@ -4,16 +4,19 @@ Taichi's Field.to_numpy and from_numpy compile a kernel for every field
 they see (about 0.1 s each on a CPU), so reading or writing the 140 fields
 of a simulation's state (Simulation.full_state, restore, a checkpoint)
 compiled 140 kernels each way: 14 s for the first checkpoint of a process,
-28 s for a restore (docs/performance.md, session 24). A FieldBlock copies a
-fixed set of fields with one kernel per element type (f64, i32, i64, ...),
-compiled the first time it is used: every field is one loop of that kernel,
-over a flat buffer of that type, in numpy's row-major order. The values are
+and a resume's restore twice as many (docs/performance.md, session 24). A
+FieldBlock copies a fixed set of fields with one kernel per element type
+(f64, i32, i64, ...), compiled the first time it is used: every field is
+one loop of that kernel (serial on a CPU, parallel on a GPU), over a flat
+buffer of that type, in numpy's row-major order. The values are
 copied, never converted, so the arrays are those of to_numpy bit for bit.
 """
 import numpy as np
 import taichi as ti
 from taichi.lang.field import ScalarField
 from taichi.lang.util import to_numpy_type
+
+from ..runtime import serial_copies
 
 
 def _element_shape(f) -> tuple:
@@ -27,9 +30,12 @@ def _element_shape(f) -> tuple:
 class FieldBlock:
     """A fixed dict of fields (name -> ScalarField or MatrixField) copied to
     and from numpy as a whole. Fields of one element type share a flat
-    buffer; each occupies size x components entries at its offset."""
+    buffer; each occupies size x components entries at its offset.
+    serial: copy in one serial task or in a parallel loop per field
+    (default: runtime.serial_copies, serial on a CPU only)."""
 
-    def __init__(self, fields: dict):
+    def __init__(self, fields: dict, serial: bool | None = None):
+        self.serial = serial_copies() if serial is None else bool(serial)
         self.names = list(fields)
         self.fields = dict(fields)
         self.layout = {}                   # name -> (dtype, offset, shape, element shape)
@@ -49,7 +55,7 @@ class FieldBlock:
     def _kernel(self, dt, pull: bool):
         key = (dt, pull)
         if key not in self._kernels:
-            self._kernels[key] = _make_copy_kernel(self.groups[dt], pull)
+            self._kernels[key] = _make_copy_kernel(self.groups[dt], pull, self.serial)
         return self._kernels[key]
 
     # -------------------------------------------------------------- copies
@@ -86,37 +92,47 @@ class FieldBlock:
             self._kernel(dt, False)(np.zeros(max(size, 1), dtype=dt))
 
 
-def _make_copy_kernel(specs, pull: bool):
+def _make_copy_kernel(specs, pull: bool, serial: bool):
     """One kernel: for each (field, offset, shape, element shape) in specs, a
     loop copying the field into (pull) or out of a flat buffer, entry
-    offset + (row-major index of the element) x components + component."""
+    offset + (row-major index of the element) x components + component.
+    serial: all the loops in one serial task (a CPU: one compiled function,
+    3.3 against 4.3 s to compile a simulation's three, and a copy of tens
+    of MB in milliseconds); else each loop parallel, as a GPU needs."""
     specs = [(f, off, shape, eshape, int(np.prod(eshape, dtype=np.int64)),
               tuple(int(np.prod(shape[d + 1:], dtype=np.int64)) for d in range(len(shape))))
              for f, off, shape, eshape in specs]
-
     chunks = [specs[c:c + 32] for c in range(0, len(specs), 32)]   # static loops of at most 32 (Taichi's unrolling warning)
 
-    @ti.kernel
-    def copy(buf: ti.types.ndarray(ndim=1)):
-        for _ in range(1):        # one serial task: one compiled function, not one per field
-            for c in ti.static(range(len(chunks))):
-                for q in ti.static(range(len(chunks[c]))):
-                    f, off, shape, eshape, ncomp, strides = ti.static(chunks[c][q])
-                    if ti.static(len(shape) == 0):
-                        _copy_element(f, ti.Vector([], ti.i32), buf, off, eshape, pull)
-                    else:
-                        for I in ti.grouped(ti.ndrange(*shape)):
-                            lin = 0
-                            for d in ti.static(range(len(shape))):
-                                lin += I[d] * strides[d]
-                            _copy_element(f, I, buf, off + lin * ncomp, eshape, pull)
+    @ti.func
+    def copy_all(buf: ti.template()):
+        for c in ti.static(range(len(chunks))):
+            for q in ti.static(range(len(chunks[c]))):
+                f, off, shape, eshape, ncomp, strides = ti.static(chunks[c][q])
+                if ti.static(len(shape) == 0):
+                    _copy_element(f, ti.Vector([], ti.i32), buf, off, eshape, pull)
+                else:
+                    for I in ti.grouped(ti.ndrange(*shape)):
+                        lin = 0
+                        for d in ti.static(range(len(shape))):
+                            lin += I[d] * strides[d]
+                        _copy_element(f, I, buf, off + lin * ncomp, eshape, pull)
 
+    if serial:
+        @ti.kernel
+        def copy(buf: ti.types.ndarray(ndim=1)):
+            for _ in range(1):
+                copy_all(buf)
+    else:
+        @ti.kernel
+        def copy(buf: ti.types.ndarray(ndim=1)):
+            copy_all(buf)
     return copy
 
 
 @ti.func
 def _copy_element(f: ti.template(), I, buf: ti.template(), base, eshape: ti.template(), pull: ti.template()):
-    """One element of f (index I, or None for a 0-D field) to or from
+    """One element of f (index I; an empty vector for a 0-D field) to or from
     buf[base:base + components]."""
     if ti.static(len(eshape) == 0):
         if ti.static(pull):
