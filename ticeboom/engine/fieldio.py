@@ -8,8 +8,10 @@ and a resume's restore twice as many (docs/performance.md, session 24). A
 FieldBlock copies a fixed set of fields with one kernel per element type
 (f64, i32, i64, ...), compiled the first time it is used: every field is
 one loop of that kernel (serial on a CPU, parallel on a GPU), over a flat
-buffer of that type, in numpy's row-major order. The values are
-copied, never converted, so the arrays are those of to_numpy bit for bit.
+buffer of that type, in numpy's row-major order. The values pass through
+a buffer of the field's own type unchanged, so the arrays are those of
+to_numpy bit for bit (from_numpy casts an array to the field's type, as
+Field.from_numpy does).
 """
 import numpy as np
 import taichi as ti
@@ -50,6 +52,9 @@ class FieldBlock:
             self.sizes[dt] = off + int(np.prod(shape + eshape, dtype=np.int64))
         self.groups = groups
         self._kernels = {}
+        big = {str(dt): n for dt, n in self.sizes.items() if n >= 2 ** 31}
+        if big:   # the kernels index the buffers in i32
+            raise ValueError(f"FieldBlock: {big} entries of one type; at most 2**31 - 1 are allowed")
 
     # -------------------------------------------------------------- kernels
     def _kernel(self, dt, pull: bool):
