@@ -111,12 +111,8 @@ def test_cfg_optimisation_is_chosen_by_the_scene(sphere, monkeypatch):
         cfg.cfg_optimization = True
 
 
-def test_a_kernel_compile_error_names_its_file_line_and_function():
-    # runtime.short_source_positions (on by default: init) keeps Taichi's
-    # error position to file, line and function, without the source
-    # excerpt whose formatting was 60 % of the step kernel's front end
-    from ticeboom import runtime
-    assert runtime.short_source_positions(True)
+def _compile_error_of_a_broken_kernel() -> str:
+    """The message of a kernel that reads an undefined name, compiled afresh."""
     f = ti.field(ti.f64, shape=2)
 
     @ti.kernel
@@ -124,19 +120,22 @@ def test_a_kernel_compile_error_names_its_file_line_and_function():
         for i in range(2):
             f[i] = undefined_name  # noqa: F821
 
-    with pytest.raises(Exception, match='undefined_name') as e:
+    with pytest.raises(Exception, match="undefined_name") as e:
         broken()
-    assert f'File "{__file__}", line' in str(e.value) and "in broken" in str(e.value)
-    assert "^^^" not in str(e.value)
+    return str(e.value)
+
+
+def test_a_kernel_compile_error_names_its_file_line_and_function():
+    # runtime.short_source_positions (on by default: init) keeps Taichi's
+    # error position to file, line and function, without the source
+    # excerpt whose formatting was half of the step kernel's front end
+    from ticeboom import runtime
+    assert runtime.short_source_positions(True)
+    msg = _compile_error_of_a_broken_kernel()
+    assert f'File "{__file__}", line' in msg and "in broken" in msg
+    assert "^^^" not in msg
     runtime.short_source_positions(False)           # Taichi's own again: the excerpt and its carets
     try:
-        @ti.kernel
-        def broken_again():
-            for i in range(2):
-                f[i] = undefined_name  # noqa: F821
-
-        with pytest.raises(Exception, match='undefined_name') as e:
-            broken_again()
-        assert "^^^" in str(e.value)
+        assert "^^^" in _compile_error_of_a_broken_kernel()
     finally:
         runtime.short_source_positions(True)

@@ -106,8 +106,8 @@ def short_source_positions(on: bool = True) -> bool:
     """Taichi's front end records, for every node of a kernel's Python
     source, its position for error messages: file, line and function, then
     the source line and a row of carets, wrapped by textwrap. On the
-    engine's step kernel that formatting was 60 % of the front end (6.3
-    against 2.5 s for a 48-disk scene's step, 14.1 against 8.9 s its first
+    engine's step kernel that formatting was half of the front end (5.0
+    against 2.6 s for a 48-disk scene's step, 11.6 against 9.2 s its first
     step with the LLVM compile; docs/performance.md, session 24). With `on`
     the record is the file, line and function alone, which is what a
     kernel's compile error then names; TICEBOOM_SOURCE_EXCERPTS=1 (or
