@@ -90,7 +90,6 @@ class FieldBlock:
         for dt, buf in bufs.items():
             self._kernel(dt, False)(buf)
 
-
     def zero(self):
         """Set every entry of every field to 0."""
         for dt, size in self.sizes.items():

@@ -1232,11 +1232,7 @@ class Simulation:
         for k in ("body_f_pair", "body_t_pair"):
             if k in arrays and arrays[k].dtype != np.int64:   # f64 before session 15 (empty)
                 arrays[k] = arrays[k].astype(np.int64)
-        if missing_reuse:
-            for k, f in fields.items():
-                f.from_numpy(arrays[k])
-        else:
-            block.from_numpy(arrays)
+        (self._field_block(tuple(fields)) if missing_reuse else block).from_numpy(arrays)
         self._update_derived()
         for k in self._HOST:
             setattr(self, k, host[k])
