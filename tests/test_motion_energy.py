@@ -31,6 +31,41 @@ def _rotate_vec(q, v):
     return v + w * t + np.cross(u, t)
 
 
+def test_quaternion_step_in_closed_form_is_the_central_difference():
+    # motion.advance_quaternion evaluates Evans & Murad's two normalised
+    # half steps with one quaternion product; against the two steps written
+    # out, over unit and slightly non-unit q, slow and fast spins and dt
+    # from 1e-5 to 1e-2 s (|w| dt up to 2 rad)
+    import taichi as ti
+    from ticeboom.engine import motion
+    rng = np.random.default_rng(3)
+    m = 400
+    q = rng.normal(size=(m, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    q *= (1.0 + rng.uniform(-1e-12, 1e-12, m))[:, None]
+    w = rng.normal(size=(m, 3)) * np.geomspace(1e-6, 200.0, m)[:, None]
+    dt = np.geomspace(1e-5, 1e-2, m)
+    out = np.zeros((m, 4))
+
+    @ti.kernel
+    def step(qa: ti.types.ndarray(), wa: ti.types.ndarray(), da: ti.types.ndarray(), o: ti.types.ndarray()):
+        for i in range(qa.shape[0]):
+            qn = motion.advance_quaternion(ti.Vector([qa[i, 0], qa[i, 1], qa[i, 2], qa[i, 3]]),
+                                           ti.Vector([wa[i, 0], wa[i, 1], wa[i, 2]]), da[i], False)
+            for c in ti.static(range(4)):
+                o[i, c] = qn[c]
+
+    step(q, w, dt, out)
+    for qi, wi, h, got in zip(q, w, dt, out):
+        qdot = lambda a: 0.5 * _qmul(a, np.r_[0.0, wi])    # noqa: E731
+        mid = qi + 0.5 * h * qdot(qi)
+        mid /= np.linalg.norm(mid)
+        want = qi + h * qdot(mid)
+        want /= np.linalg.norm(want)
+        assert np.abs(got - want).max() < 4e-16 * (1.0 + np.linalg.norm(wi) * h)
+        assert abs(np.linalg.norm(got) - 1.0) < 1e-15
+
+
 @pytest.mark.parametrize("scheme", [tb.RotationScheme.WALTON_BRAUN, tb.RotationScheme.EXPONENTIAL])
 def test_torque_free_spin_keeps_angular_momentum_and_energy(scheme):
     # Free asymmetric spin: L = R(q) I w and E = w.I w / 2 are invariants of Euler's equations.

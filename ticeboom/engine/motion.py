@@ -47,13 +47,33 @@ def walton_braun(w_half, T_body, I, dt, kick, isotropic: ti.template()):
 
 @ti.func
 def advance_quaternion(q, w_new, dt, exponential: ti.template()):
+    """q^{n+1} from q^n and the body-frame w^{n+1/2} over dt [s].
+
+    Central differences (Evans & Murad 1977): q_mid = q + (dt/2) qdot(q, w)
+    normalised, q^{n+1} = q + dt qdot(q_mid, w) normalised, with
+    qdot(q, w) = q (x) (0, w) / 2. Evaluated in closed form with one
+    quaternion product P = q (x) (0, w): (0, w) (x) (0, w) = (-|w|^2, 0) and
+    q . P = 0 for any q (P is q times a pure quaternion), so with
+    s = dt^2 |w|^2 / 16 and L = |q| sqrt(1 + s) = |q + (dt/4) P|,
+        q + dt qdot(q_mid, w) = a q + b P,  a = 1 - 2 s / L,  b = dt / (2 L),
+    whose norm is |q| sqrt(a^2 + b^2 |w|^2). The same scheme to rounding;
+    the two normalisations are scalars, off the chain of the second
+    product (stage 2 alone on the settled 4,000-disk pack, one thread:
+    445-462 against 515-537 us a step, docs/performance.md, session 25)."""
     qn = q
     if ti.static(exponential):
-        qn = quat.exp_step(q, w_new, dt)
+        qn = quat.exp_step(q, w_new, dt).normalized()
     else:
-        q_mid = (q + 0.5 * dt * quat.derivative(q, w_new)).normalized()
-        qn = q + dt * quat.derivative(q_mid, w_new)
-    return qn.normalized()
+        P = quat.mul(q, ti.math.vec4(0.0, w_new[0], w_new[1], w_new[2]))
+        q2 = q.norm_sqr()
+        w2 = w_new.norm_sqr()
+        sq = dt * dt * w2 / 16.0
+        inv_l = 1.0 / ti.sqrt(q2 * (1.0 + sq))
+        a = 1.0 - 2.0 * sq * inv_l
+        b = 0.5 * dt * inv_l
+        inv_n = 1.0 / ti.sqrt(q2 * (a * a + b * b * w2))
+        qn = (a * inv_n) * q + (b * inv_n) * P
+    return qn
 
 
 @ti.func
