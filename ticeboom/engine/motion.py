@@ -52,9 +52,9 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
     Central differences (Evans & Murad 1977): q_mid = q + (dt/2) qdot(q, w)
     normalised, q^{n+1} = q + dt qdot(q_mid, w) normalised, with
     qdot(q, w) = q (x) (0, w) / 2. Evaluated in closed form with one
-    quaternion product P = q (x) (0, w): (0, w) (x) (0, w) = (-|w|^2, 0) and
-    q . P = 0 for any q (P is q times a pure quaternion), so with
-    s = dt^2 |w|^2 / 16 and L = |q| sqrt(1 + s) = |q + (dt/4) P|,
+    quaternion product P = q (x) (0, w) = 2 qdot(q, w): (0, w) (x) (0, w) =
+    (-|w|^2, 0) and q . P = 0 for any q (P is q times a pure quaternion), so
+    with s = dt^2 |w|^2 / 16 and L = |q| sqrt(1 + s) = |q + (dt/4) P|,
         q + dt qdot(q_mid, w) = a q + b P,  a = 1 - 2 s / L,  b = dt / (2 L),
     whose norm is |q| sqrt(a^2 + b^2 |w|^2). The same scheme to rounding;
     the two normalisations are scalars, off the chain of the second
@@ -64,7 +64,7 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
     if ti.static(exponential):
         qn = quat.exp_step(q, w_new, dt).normalized()
     else:
-        P = quat.mul(q, ti.math.vec4(0.0, w_new[0], w_new[1], w_new[2]))
+        qd = quat.derivative(q, w_new)        # P / 2
         q2 = q.norm_sqr()
         w2 = w_new.norm_sqr()
         sq = dt * dt * w2 / 16.0
@@ -72,7 +72,7 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
         a = 1.0 - 2.0 * sq * inv_l
         b = 0.5 * dt * inv_l
         inv_n = 1.0 / ti.sqrt(q2 * (a * a + b * b * w2))
-        qn = (a * inv_n) * q + (b * inv_n) * P
+        qn = (a * inv_n) * q + (2.0 * b * inv_n) * qd       # b P = 2 b qd exactly (powers of 2)
     return qn
 
 
