@@ -13,10 +13,10 @@ M = disk_mass_properties(R1, R2, 920.0).mass
 ZC = draft_flat(R1, R2, 920.0, 1000.0)        # -6.19 mm: centre height of a floating flat floe
 
 
-def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95):
+def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95, drag_point="centre"):
     sb = tb.SceneBuilder(numerics=tb.Numerics(dt=dt))
     add_paper_materials(sb)
-    sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area)
+    sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area, drag_point=drag_point)
     return sb
 
 
@@ -123,6 +123,26 @@ def test_visibility_rule_and_section_total():
         assert np.allclose(fx[vis == 1], fx[0])
 
 
+@pytest.mark.parametrize("flip", [False, True])
+def test_eq4_share_at_the_underside_carries_its_moment(flip):
+    # water.drag_point = "underside": the share F = (Fx, 0, 0) acts at r = -R2 n_up from the
+    # centre, so the moment is r x F = (0, -R2 Fx, 0) for a flat floe, whichever way its
+    # normal points; at the centre ("centre") there is none. A flat floe at its draft has
+    # no buoyancy moment and, at rest, no rotational drag.
+    q = [[0.0, 1.0, 0.0, 0.0]] if flip else None         # upside down: normal -z
+    out = {}
+    for point in ("centre", "underside"):
+        sb = water_builder(cd=0.05, vw=0.15, x_range=(0.0, 1.0), drag_point=point)
+        sb.add_floes([[0.5, 0.5, ZC]], R1, R2, q=q)
+        sim = sb.build()
+        sim.advance(2, loads=False)                    # the share reads the sums of the step before
+        out[point] = sim.body_f_static.to_numpy()[0], sim.body_t_static.to_numpy()[0]
+    f, t = out["underside"]
+    assert f[0] > 0.01 and np.allclose(f, out["centre"][0], rtol=0, atol=1e-15)
+    assert np.abs(out["centre"][1]).max() < 1e-15
+    assert t == pytest.approx([0.0, -R2 * f[0], 0.0], abs=1e-15)
+
+
 def test_visibility_sees_a_floe_below_beyond_the_skin():
     """A floe 40 mm above another (a gap wider than any skin: no contact is
     possible before the next rebuild) is still covered from the bed; one
@@ -152,11 +172,11 @@ def test_cd_and_vw_change_during_a_run():
         sim.set_water(cd=-1)
 
 
-def drifting_jam(n=40, seed=2, dt=1e-3):
+def drifting_jam(n=40, seed=2, dt=1e-3, drag_point="centre"):
     """n floes on a 0.15 m/s current in a 0.8 m wide walled channel, piling up against
     a barrier plane at x = 2 m."""
     rng = np.random.default_rng(seed)
-    sb = water_builder(cd=0.05, vw=0.15, x_range=(-0.5, 2.5), width=0.8, dt=dt)
+    sb = water_builder(cd=0.05, vw=0.15, x_range=(-0.5, 2.5), width=0.8, dt=dt, drag_point=drag_point)
     sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
     sb.add_plane((0, 0.8, 0), (0, -1, 0), "wall", name="wall_right")
     sb.add_plane((2.0, 0, 0), (-1, 0, 0), "barrier", name="barrier")
@@ -169,10 +189,12 @@ def drifting_jam(n=40, seed=2, dt=1e-3):
     return sb.build()
 
 
-def test_floating_drifting_colliding_group_closes_the_energy_balance():
+@pytest.mark.parametrize("drag_point", ["centre", "underside"])
+def test_floating_drifting_colliding_group_closes_the_energy_balance(drag_point):
     # Drag drives the floes into the barrier; the balance includes the buoyancy potential
-    # and the signed drag work: error under 0.5 % at the paper's dt = 1 ms.
-    sim = drifting_jam()
+    # and the signed drag work (force and, at the underside, moment): error under 0.5 %
+    # at the paper's dt = 1 ms.
+    sim = drifting_jam(drag_point=drag_point)
     loads = sim.advance(12000)
     e = sim.energy()
     st = sim.state()

@@ -95,7 +95,10 @@ class WaterParams:
     (x0, x1) [m] covered by drag sections; dx: section length [m];
     rho: water density [kg/m^3]; area: "section" (paper: w dx) or
     "covered" (sum of the visible floes' planar areas, capped at w dx);
-    buoyancy: apply buoyancy from look-up tables.
+    buoyancy: apply buoyancy from look-up tables; drag_point: where a
+    floe's share of Eq. 4 acts: "centre" (no moment) or "underside" (the
+    under-ice shear acts on the floe's lower face, R2 below the centre
+    along the normal, and carries the moment r x F).
     """
     cd: float
     vw: float
@@ -105,6 +108,7 @@ class WaterParams:
     rho: float = 1000.0
     area: str = "section"
     buoyancy: bool = True
+    drag_point: str = "centre"
 
 
 @dataclass
@@ -382,7 +386,7 @@ class SceneBuilder:
         return name
 
     def set_water(self, cd: float, vw: float, width: float, x_range, dx: float = 1.0, rho: float = 1000.0,
-                  area: str = "section", buoyancy: bool = True) -> WaterParams:
+                  area: str = "section", buoyancy: bool = True, drag_point: str = "centre") -> WaterParams:
         """Add water: buoyancy, the streamwise drag of Eq. 4 over sections of
         length dx in x_range, and the drags of Eq. 5 (see WaterParams)."""
         for nm, val, ok, allowed in (
@@ -396,8 +400,10 @@ class SceneBuilder:
             raise SceneError("water.x_range", (x0, x1), "x1 > x0")
         if area not in ("section", "covered"):
             raise SceneError("water.area", area, "'section' or 'covered'")
+        if drag_point not in ("centre", "underside"):
+            raise SceneError("water.drag_point", drag_point, "'centre' or 'underside'")
         self._water = WaterParams(float(cd), float(vw), float(width), (x0, x1), float(dx), float(rho), area,
-                                  bool(buoyancy))
+                                  bool(buoyancy), drag_point)
         return self._water
 
     def set_domain(self, lo, hi):

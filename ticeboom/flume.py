@@ -150,7 +150,8 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     x[len(pre):] = [-1.0, 0.5 * w, zc]           # waiting floes: never touched until fed
     active = np.arange(n_pool) < len(pre)
     floes = sb.add_floes(x, R1, R2, "ice", active=active)
-    sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(0.0, L), dx=wat.section_length, area=wat.area)
+    sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(0.0, L), dx=wat.section_length, area=wat.area,
+                 drag_point=wat.drag_point)
     sb.set_domain((-0.3, -0.1, -depth - 0.02), (L + 0.5, w + 0.1, 0.2))
     layout = FlumeLayout(floes=floes, boom=np.array(boom), prefilled=len(pre), wall_names=walls,
                          anchor_names=["anchor_left", "anchor_right"], R1=R1, R2=R2, zc_floe=zc,

@@ -233,6 +233,7 @@ class Simulation:
         self.has_water = w is not None
         self.has_buoyancy = bool(w is not None and w.buoyancy)
         self.covered_area = bool(w is not None and w.area == "covered")
+        self.drag_underside = bool(w is not None and w.drag_point == "underside")
         self.n_sections = max(1, int(np.ceil((w.x_range[1] - w.x_range[0]) / w.dx))) if w else 1
         self._tables = self._buoyancy_tables() if self.has_buoyancy else []
         self.domain_lo = tuple(float(v) for v in scene.domain_lo)
