@@ -13,7 +13,7 @@ from ticeboom.flume import boom_layout, build_flume
 from ticeboom.materials import PAPER_R1, PAPER_R2, add_paper_materials
 from ticeboom.measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_thickness
 from ticeboom.paper_data import TABLE4
-from ticeboom.run import run_case
+from ticeboom.run import random_entries, run_case
 from ticeboom.scenefile import case_from_dict, load_case
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
@@ -23,13 +23,16 @@ def test_every_scene_file_loads_and_matches_its_name():
     files = sorted(SCENES.glob("*.toml"))
     names = {p.stem for p in files}
     assert {"crrel_rough_q043", "crrel_rough_q053", "crrel_rough_q058", "crrel_smooth_q043",
-            "crrel_smooth_q053", "quick_rough", "quick_smooth"} <= names
+            "crrel_smooth_q053", "crrel_smooth_q058", "quick_rough", "quick_smooth"} <= names
     for p in files:
         c = load_case(p)
         assert c.name == p.stem
         if p.stem.startswith("crrel"):
             q = int(p.stem[-3:]) / 1000
-            exp = [r for r in TABLE4 if r["discharge"] == q and r["walls"] == c.channel.walls
+            # smooth 0.058 has no Table 4 row (nothing came to rest): it uses the
+            # rough-wall experiment's drag at the same discharge
+            walls = "rough" if p.stem == "crrel_smooth_q058" else c.channel.walls
+            exp = [r for r in TABLE4 if r["discharge"] == q and r["walls"] == walls
                    and r["source"] == "experiment"][0]
             assert (c.water.cd1, c.water.cd2, c.water.vw1, c.water.vw2) == (exp["Cd1"], exp["Cd2"], exp["Vw1"],
                                                                            exp["Vw2"])
@@ -142,6 +145,21 @@ def test_probe_thickness_of_one_and_two_floes_and_open_water():
     tilt = np.array([[np.sin(0.2), 0, np.cos(0.2)]])      # tilted: a vertical line sees 2 R2 / cos
     h3 = probe_thickness(np.array([[0, 0, zc]]), tilt, PAPER_R1, PAPER_R2, np.array([[0.0, 0.0]]), probe_radius=1e-6)
     assert h3[0] == pytest.approx(2 * PAPER_R2 / np.cos(0.2), rel=1e-4)
+
+
+def test_random_feed_entries_are_seeded_inside_the_width_and_clear_of_each_other():
+    near = np.array([[0.30, 0.50], [0.32, 1.20]])
+    a = random_entries(np.random.default_rng(7), near, 0.3, 0.075, 1.875, 0.15, 10)
+    b = random_entries(np.random.default_rng(7), near, 0.3, 0.075, 1.875, 0.15, 10)
+    assert np.array_equal(a, b) and 1 <= len(a) <= 10
+    assert np.all((a[:, 1] >= 0.075) & (a[:, 1] <= 1.875)) and np.all(np.abs(a[:, 0] - 0.3) <= 0.004)
+    d = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1)) + np.eye(len(a))
+    assert d.min() > 0.15                                     # clear of each other
+    assert np.hypot(*(a[:, None, :] - near[None]).transpose(2, 0, 1)).min() > 0.15   # and of the floes there
+    ys = np.concatenate([random_entries(np.random.default_rng(s), np.zeros((0, 2)), 0.3, 0.075, 1.875, 0.15,
+                                        1)[:, 1] for s in range(400)])
+    assert abs(ys.mean() - 0.975) < 0.06 and ys.min() < 0.2 and ys.max() > 1.75   # uniform, not on lanes
+    assert len(random_entries(np.random.default_rng(1), near, 0.3, 0.075, 1.875, 0.15, 0)) == 0
 
 
 def test_cover_extent_finds_the_dense_run_upstream_of_the_head():

@@ -249,7 +249,10 @@ class FlumeRun:
 
     # ------------------------------------------------------------ stages
     def feed(self, t: float, x: np.ndarray, act: np.ndarray):
-        """Insert floes on free lanes of the entry line at water speed."""
+        """Insert floes at the entry line at water speed, flat at their
+        floating height, at most feed.rate a second, each clear of the floes
+        already near the entry (a gap of 10 mm): at random lateral positions
+        (feed.lateral = "random") or on fixed lanes ("lanes")."""
         c, lay = self.case, self.layout
         if t - self.st.last_feed < c.feed.interval - 1e-9 or not self.waiting:
             return
@@ -257,21 +260,27 @@ class FlumeRun:
         rho = lay.R1 + lay.R2
         pitch = 2 * rho + 0.01
         m = wall_margin(c)
-        lanes = np.arange(m + rho + 0.005, c.channel.width - m - rho - 0.005 + 1e-9, pitch)
-        y = lanes + self.rng.uniform(-0.004, 0.004, len(lanes))
-        xin = np.full(len(y), c.feed.x) + self.rng.uniform(-0.004, 0.004, len(lanes))
-        near = act & (x[:, 0] < c.feed.x + 2 * pitch)
-        xn = x[near]
-        free = [k for k in range(len(y))
-                if len(xn) == 0 or np.min(np.hypot(xn[:, 0] - xin[k], xn[:, 1] - y[k])) > pitch]
+        y_lo, y_hi = m + rho + 0.005, c.channel.width - m - rho - 0.005
         quota = max(1, int(math.floor(c.feed.rate * c.feed.interval)))
-        free = free[:quota]
-        if not free:
+        near = act & (x[:, 0] < c.feed.x + 2 * pitch)
+        xn = x[near, :2]
+        if c.feed.lateral == "lanes":
+            lanes = np.arange(y_lo, y_hi + 1e-9, pitch)
+            y = lanes + self.rng.uniform(-0.004, 0.004, len(lanes))
+            xin = np.full(len(y), c.feed.x) + self.rng.uniform(-0.004, 0.004, len(lanes))
+            free = [k for k in range(len(y))
+                    if len(xn) == 0 or np.min(np.hypot(xn[:, 0] - xin[k], xn[:, 1] - y[k])) > pitch]
+            free = free[:quota]
+            if free:
+                free = self.rng.permutation(free)[:min(len(free), len(self.waiting))]
+            xy = np.c_[xin[free], y[free]] if len(free) else np.zeros((0, 2))
+        else:
+            xy = random_entries(self.rng, xn, c.feed.x, y_lo, y_hi, pitch, min(quota, len(self.waiting)))
+        if not len(xy):
             return
-        free = self.rng.permutation(free)[:min(len(free), len(self.waiting))]
-        idx = np.array([self.waiting.pop() for _ in free])
-        pos = np.c_[xin[free], y[free], np.full(len(free), lay.zc_floe)]
-        vel = np.c_[np.full(len(free), self.sim.vw[None]), np.zeros((len(free), 2))]
+        idx = np.array([self.waiting.pop() for _ in range(len(xy))])
+        pos = np.c_[xy, np.full(len(xy), lay.zc_floe)]
+        vel = np.c_[np.full(len(xy), self.sim.vw[None]), np.zeros((len(xy), 2))]
         self.sim.activate(idx, pos, vel)
         self.st.fed += len(idx)
 
@@ -547,6 +556,26 @@ class FlumeRun:
 
 GROW_TIMES = 4             # pair-slot growths a run may take (module docstring)
 MAX_SLOTS = 256            # the scene file's bound on numerics.max_neighbours
+
+
+def random_entries(rng, near: np.ndarray, x0: float, y_lo: float, y_hi: float, pitch: float,
+                   quota: int, tries: int = 4) -> np.ndarray:
+    """Up to quota entry points (k, 2) [m] on the line x = x0 (jittered by
+    4 mm), at lateral positions drawn uniformly from [y_lo, y_hi] and kept
+    where they are more than pitch from every point of near (m, 2) and from
+    those kept before (random sequential addition, tries * quota draws)."""
+    n = tries * quota
+    cand = np.c_[x0 + rng.uniform(-0.004, 0.004, n), rng.uniform(y_lo, y_hi, n)]
+    kept = []
+    for p in cand:
+        if len(kept) == quota:
+            break
+        if len(near) and np.min(np.hypot(near[:, 0] - p[0], near[:, 1] - p[1])) <= pitch:
+            continue
+        if kept and np.min(np.hypot(*(np.array(kept) - p).T)) <= pitch:
+            continue
+        kept.append(p)
+    return np.array(kept).reshape(-1, 2)
 
 
 def grown_slots(now: int, needed: int) -> int:

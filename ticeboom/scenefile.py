@@ -11,12 +11,13 @@ naming the file, the key, the value and what is allowed. SI units.
     seed = 1
     [channel]   length, width, depth, boom_x, barrier_upstream, cover_upstream,
                 walls ("rough" | "smooth"), cylinder_spacing, cylinder_diameter, cylinder_top
-    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length
+    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length,
+                drag_point ("centre" | "underside")
     [ice]       diameter, thickness, max_floes
     [friction]  ice_flat, ice_edge, boom, wall (default: 1.0 rough, 0.1 smooth)
     [boom]      segments, segment_length, segment_diameter, density, sag, end_link,
                 cable_stiffness, cable_damping
-    [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing
+    [feed]      start ("feed" | "prefill"), rate, x, interval, prefill_spacing, lateral ("random" | "lanes")
     [run]       phase1_max, phase2_max, rest_speed, rest_hold, average, fail_fraction, settle
     [numerics]  dt, skin, max_neighbours, max_static_neighbours, threads, energy_tolerance, check_dt, rotation, reuse_distance
     [output]    series_interval, snapshot_interval, probes, probe_diameter, checkpoint_interval
@@ -55,6 +56,7 @@ class Water:
     vw2: float = 0.153
     area: str = "section"
     section_length: float = 1.0
+    drag_point: str = "centre"            # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
 
 
 @dataclass(frozen=True)
@@ -97,12 +99,16 @@ class Boom:
 class Feed:
     """How ice enters. feed: floes enter at x at water speed (the paper);
     prefill: a loose layer is placed behind the barrier first, then the
-    feed tops it up (faster)."""
+    feed tops it up (faster). lateral: where a fed floe enters across the
+    channel: "random" (uniform over the free width, seeded, clear of the
+    floes already there: the paper's procedure) or "lanes" (a row of
+    fixed lanes 10 mm apart, jittered by 4 mm)."""
     start: str = "feed"
     rate: float = 40.0                    # floes/s at most
     x: float = 0.3                        # m, entry line
     interval: float = 0.25                # s between feed events
     prefill_spacing: float = 0.146        # m, hexagonal pitch of the prefill layer
+    lateral: str = "random"
 
 
 @dataclass(frozen=True)
@@ -175,7 +181,8 @@ TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTa
 
 # (test, what is allowed); keys not listed must be > 0
 CHOICES = {"channel.walls": ("rough", "smooth"), "water.area": ("section", "covered"),
-           "feed.start": ("feed", "prefill"), "numerics.rotation": ("walton_braun", "exponential"),
+           "water.drag_point": ("centre", "underside"),
+           "feed.start": ("feed", "prefill"), "feed.lateral": ("random", "lanes"), "numerics.rotation": ("walton_braun", "exponential"),
            "friction.edge_rule": ("both", "either")}
 RULES = {
     "channel.cylinder_top": (lambda v: v >= 0, ">= 0 m"),
