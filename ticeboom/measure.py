@@ -71,83 +71,136 @@ def boom_crossings(before: np.ndarray, side: np.ndarray, z: np.ndarray, z_axis: 
     return crossed & (z < z_axis), crossed & (z >= z_axis)
 
 
-def probe_thickness(x: np.ndarray, normal: np.ndarray, R1: float, R2: float, points: np.ndarray,
-                    probe_radius: float = 0.015, iters: int = 60) -> np.ndarray:
-    """Layer thickness [m] at points (p, 2) by two probes (paper: "a 30-mm
-    diameter probe lowered from above and raised from beneath"): a probe
-    with a round tip of probe_radius comes down (up) the vertical line until
-    it first touches a floe; the thickness is the distance between the two
-    probe tips. NaN where no floe lies under the probe.
+def _candidate_pairs(x: np.ndarray, pts: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """(point, floe) index pairs whose horizontal distance between the point
+    and the floe's centre is below reach [m]."""
+    order = np.argsort(x[:, 0])
+    xs = x[order, 0]
+    lo = np.searchsorted(xs, pts[:, 0] - reach)
+    hi = np.searchsorted(xs, pts[:, 0] + reach)
+    pi_list, fk_list = [], []
+    for p in range(len(pts)):
+        cand = order[lo[p]:hi[p]]
+        cand = cand[np.hypot(x[cand, 0] - pts[p, 0], x[cand, 1] - pts[p, 1]) < reach]
+        pi_list.append(np.full(len(cand), p))
+        fk_list.append(cand)
+    if not pi_list:
+        return np.zeros(0, int), np.zeros(0, int)
+    return np.concatenate(pi_list), np.concatenate(fk_list)
 
-    A probe tip (a sphere) at height z touches floe k when the distance from
-    its centre to the floe's core disk is R2 + probe_radius; that distance
-    is convex along the vertical line, so the touching set is an interval:
-    found by a ternary search for its minimum and bisections for its ends.
+
+def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iters: int) -> np.ndarray:
+    """Argmax on [lo, hi] (arrays, one interval per element) of a unimodal
+    elementwise f, by golden-section search (iters steps)."""
+    r = 0.5 * (np.sqrt(5.0) - 1.0)
+    x1 = hi - r * (hi - lo)
+    x2 = lo + r * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(iters):
+        left = f1 >= f2                           # a maximum lies in [lo, x2]
+        lo = np.where(left, lo, x1)
+        hi = np.where(left, x2, hi)
+        keep_x, keep_f = np.where(left, x1, x2), np.where(left, f1, f2)
+        new_x = np.where(left, hi - r * (hi - lo), lo + r * (hi - lo))
+        new_f = f(new_x)
+        x1, f1 = np.where(left, new_x, keep_x), np.where(left, new_f, keep_f)
+        x2, f2 = np.where(left, keep_x, new_x), np.where(left, keep_f, new_f)
+    return np.where(f1 >= f2, x1, x2)
+
+
+def probe_thickness(x: np.ndarray, normal: np.ndarray, R1: float, R2: float, points: np.ndarray,
+                    probe_radius: float = 0.015, iters: int = 32) -> np.ndarray:
+    """Layer thickness [m] at horizontal points (p, 2) [m] of floes with
+    centres x (k, 3) [m] and unit normals (k, 3), as the paper measured it:
+    "a 30-mm diameter probe lowered from above and one raised from beneath"
+    until they contacted the upper and lower surfaces of the ice. Each probe
+    is a flat-ended vertical rod of radius probe_radius [m] whose axis
+    passes through the point; it stops at first contact, so the upper rod
+    stops at z_top, the highest point of the ice within the rod's footprint
+    column {q : |q_xy - p| <= probe_radius}, the lower one at z_bot, the
+    lowest such point. The thickness is z_top - z_bot (>= 0); NaN where no
+    floe meets the column.
+
+    A floe is its core disk D (radius R1 [m], centre c, normal n) dilated
+    by a ball of radius R2 [m] (thickness 2 R2). A point s of D contributes
+    the ball of radius R2 about it; the highest point of that ball within
+    the column is s_z + sqrt(R2^2 - e(s)^2), with e(s) = max(0, |s_xy - p| -
+    probe_radius) the horizontal distance from s to the footprint, where
+    e(s) <= R2 (elsewhere the ball misses the column). So for one floe
+
+        z_top = max over s in D of g(s),  g(s) = s_z + sqrt(R2^2 - e(s)^2),
+
+    and z_bot = min over s in D of s_z - sqrt(R2^2 - e(s)^2) (z flipped).
+    e is convex (|s_xy - p| is), so R2^2 - e^2 and its square root are
+    concave on the feasible set e <= R2 (a convex set), and g (s_z is
+    linear) is concave there: its maximum is unique up to plateaus at the
+    maximum. It is found by nested golden-section searches in the core
+    disk's coordinates s = c + a u + b w (u horizontal in the disk's
+    plane, w = n x u, a^2 + b^2 <= R1^2): over b on the chord at each a,
+    over a outside (the best value over b is concave in a), each to
+    2 R1 0.618^iters (iters = 32: 3e-8 m). n and -n give the same disk.
+    Off the feasible set the searched function is -2 (R1 + R2) - e(s),
+    below every feasible value and falling away from it, so the searches
+    also find a column that only grazes a rim (a thin but positive
+    reading). Each floe's top is also evaluated at the point its bottom
+    search found and the other way round, so its z_top >= z_bot (both hold
+    at one point s), whatever the searches' error. Over several floes
+    z_top is the highest of the floes' tops and z_bot the lowest of their
+    bottoms; a floe whose centre lies R1 + R2 + probe_radius or more away
+    horizontally cannot reach the column.
     """
-    x = np.asarray(x, float)
-    n = np.asarray(normal, float)
-    pts = np.asarray(points, float)
+    x = np.asarray(x, float).reshape(-1, 3)
+    n = np.asarray(normal, float).reshape(-1, 3)
+    pts = np.asarray(points, float).reshape(-1, 2)
     out = np.full(len(pts), np.nan)
     if len(x) == 0 or len(pts) == 0:
         return out
-    reach = R1 + R2 + probe_radius
-    # candidate (point, floe) pairs: horizontal distance within reach
-    order = np.argsort(x[:, 0])
-    xs = x[order, 0]
-    pi_list, fk_list = [], []
-    lo = np.searchsorted(xs, pts[:, 0] - reach)
-    hi = np.searchsorted(xs, pts[:, 0] + reach)
-    for p in range(len(pts)):
-        cand = order[lo[p]:hi[p]]
-        d = np.hypot(x[cand, 0] - pts[p, 0], x[cand, 1] - pts[p, 1])
-        cand = cand[d < reach]
-        pi_list.append(np.full(len(cand), p))
-        fk_list.append(cand)
-    pi = np.concatenate(pi_list)
-    fk = np.concatenate(fk_list)
+    pi, fk = _candidate_pairs(x, pts, R1 + R2 + probe_radius)
     if len(pi) == 0:
         return out
     c = x[fk]
-    nn = n[fk]
-    px, py = pts[pi, 0], pts[pi, 1]
-    r = R2 + probe_radius
+    nn = n[fk] / np.linalg.norm(n[fk], axis=1)[:, None]
+    # the core disk's frame: u horizontal (any horizontal unit vector for a flat disk), w = n x u
+    h = np.hypot(nn[:, 0], nn[:, 1])
+    flat = h < 1e-12
+    hs = np.where(flat, 1.0, h)
+    u = np.stack([np.where(flat, 1.0, -nn[:, 1] / hs), np.where(flat, 0.0, nn[:, 0] / hs), np.zeros(len(h))], 1)
+    w = np.cross(nn, u)
+    # the top search (sign +1) and the bottom search (sign -1) side by side
+    sgn = np.r_[np.ones(len(pi)), -np.ones(len(pi))]
+    dx = np.tile(c[:, 0] - pts[pi, 0], 2)                   # the floe's centre from the rod's axis
+    dy = np.tile(c[:, 1] - pts[pi, 1], 2)
+    ux, uy = np.tile(u[:, 0], 2), np.tile(u[:, 1], 2)
+    wx, wy, wz = np.tile(w[:, 0], 2), np.tile(w[:, 1], 2), sgn * np.tile(w[:, 2], 2)
+    below = -2.0 * (R1 + R2)
 
-    def dist(z):
-        d = np.stack([px - c[:, 0], py - c[:, 1], z - c[:, 2]], 1)
-        dn = np.sum(d * nn, 1)
-        inplane = d - dn[:, None] * nn
-        rr = np.linalg.norm(inplane, axis=1)
-        out_r = np.maximum(rr - R1, 0.0)
-        return np.hypot(dn, out_r)
+    def reach_of(a, b):
+        """e(s): the horizontal distance from s to the footprint [m]."""
+        return np.maximum(np.hypot(dx + a * ux + b * wx, dy + a * uy + b * wy) - probe_radius, 0.0)
 
-    a = c[:, 2] - reach
-    b = c[:, 2] + reach
-    for _ in range(iters):                        # ternary search for the closest height
-        m1 = a + (b - a) / 3
-        m2 = b - (b - a) / 3
-        left = dist(m1) < dist(m2)
-        b = np.where(left, m2, b)
-        a = np.where(left, a, m1)
-    zmin = 0.5 * (a + b)
-    hit = dist(zmin) <= r
-    top_lo, top_hi = zmin.copy(), c[:, 2] + reach
-    bot_lo, bot_hi = c[:, 2] - reach, zmin.copy()
-    for _ in range(iters):                        # bisect the ends of the touching interval
-        mt = 0.5 * (top_lo + top_hi)
-        inside = dist(mt) <= r
-        top_lo = np.where(inside, mt, top_lo)
-        top_hi = np.where(inside, top_hi, mt)
-        mb = 0.5 * (bot_lo + bot_hi)
-        inside = dist(mb) <= r
-        bot_hi = np.where(inside, mb, bot_hi)
-        bot_lo = np.where(inside, bot_lo, mb)
-    top = np.where(hit, top_lo - probe_radius, -np.inf)     # lowest point of the upper probe
-    bot = np.where(hit, bot_hi + probe_radius, np.inf)      # highest point of the lower probe
+    def G(a, b):
+        """sign (s_z - c_z) + sqrt(R2^2 - e^2) [m] where the ball about s meets the column, else below - e."""
+        e = reach_of(a, b)
+        return np.where(e <= R2, b * wz + np.sqrt(np.maximum(R2 * R2 - e * e, 0.0)), below - e)
+
+    def best_b(a):
+        half = np.sqrt(np.maximum(R1 * R1 - a * a, 0.0))
+        return _golden_max(lambda b: G(a, b), -half, half, iters)
+
+    a = _golden_max(lambda a: G(a, best_b(a)), np.full(len(sgn), -R1), np.full(len(sgn), R1), iters)
+    b = best_b(a)
+    # each search's value at both its own point and the other search's point
+    m = len(pi)
+    a2, b2 = np.r_[a[m:], a[:m]], np.r_[b[m:], b[:m]]
+    v = np.maximum(G(a, b), G(a2, b2))
+    hit = (reach_of(a, b)[:m] <= R2) | (reach_of(a2, b2)[:m] <= R2)
+    top = np.where(hit, c[:, 2] + v[:m], -np.inf)
+    bot = np.where(hit, c[:, 2] - v[m:], np.inf)
     t_max = np.full(len(pts), -np.inf)
     b_min = np.full(len(pts), np.inf)
     np.maximum.at(t_max, pi, top)
     np.minimum.at(b_min, pi, bot)
-    ok = np.isfinite(t_max) & np.isfinite(b_min)
+    ok = np.isfinite(t_max)
     out[ok] = t_max[ok] - b_min[ok]
     return out
 
