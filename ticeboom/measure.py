@@ -91,21 +91,20 @@ def _candidate_pairs(x: np.ndarray, pts: np.ndarray, reach: float) -> tuple[np.n
 
 def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iters: int) -> np.ndarray:
     """Argmax on [lo, hi] (arrays, one interval per element) of a unimodal
-    elementwise f, by golden-section search (iters steps)."""
+    elementwise f, by golden-section search: iters steps, each keeping the
+    part of the interval that holds the better of its two inner points
+    lo + (1 - r) (hi - lo) and lo + r (hi - lo), r = 0.618..., and reusing
+    the other one's value as the next step's."""
     r = 0.5 * (np.sqrt(5.0) - 1.0)
-    x1 = hi - r * (hi - lo)
-    x2 = lo + r * (hi - lo)
-    f1, f2 = f(x1), f(x2)
+    f1, f2 = f(hi - r * (hi - lo)), f(lo + r * (hi - lo))
     for _ in range(iters):
-        left = f1 >= f2                           # a maximum lies in [lo, x2]
-        lo = np.where(left, lo, x1)
-        hi = np.where(left, x2, hi)
-        keep_x, keep_f = np.where(left, x1, x2), np.where(left, f1, f2)
-        new_x = np.where(left, hi - r * (hi - lo), lo + r * (hi - lo))
-        new_f = f(new_x)
-        x1, f1 = np.where(left, new_x, keep_x), np.where(left, new_f, keep_f)
-        x2, f2 = np.where(left, keep_x, new_x), np.where(left, keep_f, new_f)
-    return np.where(f1 >= f2, x1, x2)
+        left = f1 >= f2                           # a maximum lies in [lo, lo + r (hi - lo)]
+        span = r * (hi - lo)
+        lo, hi = np.where(left, lo, hi - span), np.where(left, lo + span, hi)
+        kept = np.where(left, f1, f2)
+        new = f(np.where(left, hi - r * (hi - lo), lo + r * (hi - lo)))
+        f1, f2 = np.where(left, new, kept), np.where(left, kept, new)
+    return np.where(f1 >= f2, hi - r * (hi - lo), lo + r * (hi - lo))
 
 
 def probe_thickness(x: np.ndarray, normal: np.ndarray, R1: float, R2: float, points: np.ndarray,
@@ -174,26 +173,26 @@ def probe_thickness(x: np.ndarray, normal: np.ndarray, R1: float, R2: float, poi
     wx, wy, wz = np.tile(w[:, 0], 2), np.tile(w[:, 1], 2), sgn * np.tile(w[:, 2], 2)
     below = -2.0 * (R1 + R2)
 
-    def reach_of(a, b):
-        """e(s): the horizontal distance from s to the footprint [m]."""
-        return np.maximum(np.hypot(dx + a * ux + b * wx, dy + a * uy + b * wy) - probe_radius, 0.0)
-
     def G(a, b):
-        """sign (s_z - c_z) + sqrt(R2^2 - e^2) [m] where the ball about s meets the column, else below - e."""
-        e = reach_of(a, b)
-        return np.where(e <= R2, b * wz + np.sqrt(np.maximum(R2 * R2 - e * e, 0.0)), below - e)
+        """sign (s_z - c_z) + sqrt(R2^2 - e^2) [m] where the ball about s meets the column, else below - e;
+        e(s) = max(0, |s_xy - p| - probe_radius), the horizontal distance from s to the footprint."""
+        X, Y = dx + a * ux + b * wx, dy + a * uy + b * wy
+        e = np.maximum(np.sqrt(X * X + Y * Y) - probe_radius, 0.0)
+        return np.where(e <= R2, b * wz + np.sqrt(np.maximum(R2 * R2 - e * e, 0.0)), below - e), e
 
     def best_b(a):
+        """The best b on the chord of the core disk at each a."""
         half = np.sqrt(np.maximum(R1 * R1 - a * a, 0.0))
-        return _golden_max(lambda b: G(a, b), -half, half, iters)
+        return _golden_max(lambda b: G(a, b)[0], -half, half, iters)
 
-    a = _golden_max(lambda a: G(a, best_b(a)), np.full(len(sgn), -R1), np.full(len(sgn), R1), iters)
+    a = _golden_max(lambda a: G(a, best_b(a))[0], np.full(len(sgn), -R1), np.full(len(sgn), R1), iters)
     b = best_b(a)
     # each search's value at both its own point and the other search's point
     m = len(pi)
     a2, b2 = np.r_[a[m:], a[:m]], np.r_[b[m:], b[:m]]
-    v = np.maximum(G(a, b), G(a2, b2))
-    hit = (reach_of(a, b)[:m] <= R2) | (reach_of(a2, b2)[:m] <= R2)
+    (v1, e1), (v2, e2) = G(a, b), G(a2, b2)
+    v = np.maximum(v1, v2)
+    hit = (e1[:m] <= R2) | (e2[:m] <= R2)
     top = np.where(hit, c[:, 2] + v[:m], -np.inf)
     bot = np.where(hit, c[:, 2] - v[m:], np.inf)
     t_max = np.full(len(pts), -np.inf)
