@@ -131,7 +131,7 @@ def test_thread_scaling_reports_speedups_measured_in_one_run():
     assert set(r["speedup"]["1"]) == {str(m) for m in SCALING_WORK}
     assert all(v == 1.0 for v in r["speedup"]["1"].values())
     # a ratio of two timings of 3 launches each: on a loaded 2-core machine
-    # (the other test worker busy) it once exceeded 4 (session 11)
+    # (the other test worker busy) it has exceeded 4
     assert all(0.0 < v < 50.0 and np.isfinite(v) for v in r["speedup"]["2"].values())
     assert r["machine"]["cpu_count"] >= 1
 

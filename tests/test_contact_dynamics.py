@@ -133,7 +133,7 @@ def coulomb_ratios(rule, tilt_b):
 
 
 def test_edge_rule_rim_to_rim_uses_mu_edge():
-    # Both closest points on rims: mu_e = 0.9 (SPEC edge/flat rule); slipping contacts
+    # Both closest points on rims: mu_e = 0.9 (edge/flat rule, docs/physics.md); slipping contacts
     # sit on the Coulomb cap |F_t| = mu F_n (Eq. 2 and the scaling after it)
     r = coulomb_ratios(tb.EdgeRule.BOTH, None)
     assert len(r) > 20

@@ -216,14 +216,14 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
         assert abs(s["boom_heave_m"]) < 0.003 and s["boom_heave_max_m"] < 0.01, s
         # nothing rode over the boom, and few of the ~120 floes went under: how
         # many is chaotic (smooth walls, water speeds x (1 + 1e-9, 2e-9, 3e-9):
-        # 1, 0, 4 under, F_boom 1.57, 1.77, 1.54 N; session 11)
+        # 1, 0, 4 under, F_boom 1.57, 1.77, 1.54 N)
         assert s["floes_passed_over"] == 0 and s["floes_passed_under"] <= 8, s
     # with smooth walls the boom carries more than the walls (as in Table 4).
     # How one run of this short, single-layer cover splits the load between
     # boom and walls is chaotic: water speeds x (1 + 1e-9 ... 3e-9) gave wall
-    # shares of 0.03-0.44 (rough) and 0.02-0.25 (smooth) in session 11, so a
+    # shares of 0.03-0.44 (rough) and 0.02-0.25 (smooth), so a
     # single run cannot rank rough against smooth walls (the full cases do:
-    # README "Flume results"); the total load is steady (the balance above).
+    # docs/flume_results.md); the total load is steady (the balance above).
     assert smooth["boom_force_N"] > smooth["wall_force_N"]
     need = {"boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
             "energy_balance_error", "sim_time_s", "wall_time_s", "steps", "dt_s"}
@@ -253,7 +253,7 @@ def test_build_flume_counts_walls_and_cylinders():
 def test_scene_file_edge_rule_reaches_the_contact_law():
     from ticeboom import EdgeRule
     d = short_flume("smooth")
-    assert build_flume(case_from_dict(d))[0].contact.edge_rule == EdgeRule.BOTH        # SPEC's reading
+    assert build_flume(case_from_dict(d))[0].contact.edge_rule == EdgeRule.BOTH        # the code default
     d["friction"] = {"edge_rule": "either"}
     assert build_flume(case_from_dict(d))[0].contact.edge_rule == EdgeRule.EITHER
 
@@ -285,7 +285,7 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     # mu is the wall friction the drag profile implies: positive where the
     # walls carry load, zero within its noise where the cover came to rest
     # clear of them (one in twelve runs of this flume with water speeds
-    # x (1 + k 1e-9), session 12: the walls took -0.004 N of 1.80 N and the
+    # x (1 + k 1e-9): the walls took -0.004 N of 1.80 N and the
     # fit gave mu = -0.13; the other eleven 0.2-0.97 N and mu 0.08-0.48)
     assert 0 < j.K1 < 2 and -0.5 < j.mu < 2
     if s["wall_force_N"] > 0.1 * (s["boom_force_N"] + s["wall_force_N"]):
@@ -301,7 +301,7 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
     # shear upstream of it (Fig. 8's integral), to a few per cent of the
     # total load (the boom's share of it is chaotic: over eleven runs with
     # water speeds x (1 + k 1e-9) the two differed by 0.001-0.128 N, at
-    # F_boom 0.80-1.38 N and a steady total of 1.78-1.82 N; session 11)
+    # F_boom 0.80-1.38 N and a steady total of 1.78-1.82 N)
     from ticeboom.jamtheory import equilibrium_snapshot, section_force
     snap = equilibrium_snapshot(d)
     for k in (len(j.fig8_x_star) // 2, 3 * len(j.fig8_x_star) // 4):
@@ -355,7 +355,7 @@ def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short
     assert slope == pytest.approx(1.0, abs=0.2)                                # f* = x*: the drag is tau per unit area
     # The force through a section balances the drag upstream of it. The
     # snapshot is "at rest" by the run's threshold, not in exact balance:
-    # over seeds 2 and 3 and three builds of the narrow phase (session 18)
+    # over seeds 2 and 3 and three builds of the narrow phase
     # the ratio of a section ran 0.944-1.062, that of the sums over the
     # three sections 0.964-1.037. Hence 8 % per section, 5 % on the sums.
     snap = equilibrium_snapshot(d)

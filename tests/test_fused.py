@@ -169,8 +169,8 @@ def test_team_steps_give_the_run_of_one_launch_per_step(tmp_path):
 def test_a_state_resumes_on_another_thread_count(tmp_path):
     # full_state() of this (one-thread) process, restored by the two-thread
     # team step: the launches' scratch, shaped by the thread count, is not
-    # part of it (session 13's checkpoints carried it and could not resume
-    # on another thread count), and the run goes on as it would have here.
+    # part of it (a state that carried it could not resume on another
+    # thread count), and the run goes on as it would have here.
     import json
     d = short_flume("rough")
     sb, _ = build_flume(case_from_dict(d))

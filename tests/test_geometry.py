@@ -1333,9 +1333,9 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
 
 
 def test_checkpoint_warm_angles_become_rim_directions(probe):
-    # A checkpoint of session 17 and before kept each warm start as
-    # 8 + the rim angle (0: none); restore() turns it into the rim direction
-    # (cos, sin) kept since, so such a run resumes with its warm starts.
+    # A checkpoint may hold each warm start as 8 + the rim angle (0: none);
+    # restore() turns it into the rim direction (cos, sin) the engine keeps,
+    # so such a run resumes with its warm starts.
     from ticeboom.bench import bench_pack
     from ticeboom.engine.solver import warm_directions
     w = warm_directions(np.array([[0.0, 8.0], [8.0 + np.pi / 2, 7.0]]))

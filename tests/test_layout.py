@@ -2,7 +2,7 @@
 
 The layout enters no result (indexing, to_numpy and from_numpy are those of
 any field of the same shape); it decides what a step streams through the
-caches (docs/performance.md, session 17). These tests pin the layout
+caches (docs/performance.md). These tests pin the layout
 itself, so that a rewrite of the allocation does not silently undo it."""
 import numpy as np
 import pytest

@@ -158,7 +158,7 @@ def test_energy_conserved_without_damping_and_friction_to_dt_squared():
 
 
 def test_face_blend_energy_error_is_small_and_bounded():
-    # Near-parallel face contacts use the C1 face blend (SPEC face-to-face rule), which is
+    # Near-parallel face contacts use the C1 face blend (docs/physics.md, "Face contacts"), which is
     # not exactly conservative: one undamped bounce of two nearly parallel stacked floes
     # may change the energy by a fraction of the impact energy that does not vanish with
     # dt. We bound it: under 1 % per bounce at dt = 1 ms and 0.25 ms.
@@ -321,7 +321,7 @@ def test_dt_above_stability_limit_is_rejected():
     sb.add_floes([[0, 0, 0]], R1, R2)
     with pytest.raises(tb.SceneError, match="numerics.dt"):
         sb.freeze()
-    # the limit is 2 sqrt(m_eff / k_n) with m_eff of a force at the rim: 9.7 ms (SPEC)
+    # the limit is 2 sqrt(m_eff / k_n) with m_eff of a force at the rim: 9.7 ms
     assert tb.stability_limit([0.2029], [R1], [[2.416e-4] * 3], 2000.0) == pytest.approx(9.7e-3, rel=0.01)
 
 

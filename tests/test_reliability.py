@@ -190,7 +190,7 @@ def test_sigkill_leaves_a_readable_file_and_resume_completes_it(reference, tmp_p
     completes it with the uninterrupted run's results."""
     p, ref, _ = reference
     rng = np.random.default_rng()
-    hi = 1.0                 # the tiny run lasts about 1.8 s after its first checkpoint (session 11)
+    hi = 1.0                 # the tiny run lasts about 1.8 s after its first checkpoint
     for attempt in range(4):
         out = tmp_path / f"killed{attempt}"
         delay = float(rng.uniform(0.0, hi))
@@ -294,9 +294,9 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
     Fewer slots than the checkpoint's are refused."""
     p, ref, _ = reference
     out = tmp_path / "grow"
-    # stopped after 20 rows, whatever the machine's speed: with the wall clock
-    # (wall_limit=0.2 s) a fast machine stopped with floes in contact, a slow one
-    # before, so an encoding bug in the reverse lists failed only on some runs
+    # stopped after 20 rows, whatever the machine's speed (a counting clock): a
+    # wall-clock stop would leave floes in contact on a fast machine and not on a
+    # slow one, so a fault in restoring the reverse lists would show only on some
     calls = iter(range(10**6))
     monkeypatch.setattr("ticeboom.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)

@@ -101,7 +101,7 @@ def test_resting_row_with_the_shortcut_matches_within_its_bound():
     assert on["balance"] < 0.02
 
 
-def test_checkpoint_from_before_the_shortcut_restores_with_it_reset():
+def test_checkpoint_without_shortcut_fields_restores_with_it_reset():
     sim = _row_against_a_wall(REUSE)
     sim.advance(500, loads=False)
     arrays, host = sim.full_state()

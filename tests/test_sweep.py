@@ -56,13 +56,12 @@ def _write(d: Path, sweep: str = SWEEP) -> Path:
 
 
 def _same(a: dict, b: dict):
-    """Equal summaries, bit for bit, apart from the wall time. (Sessions 5
-    and 7 saw a sweep worker's run and the same run in the test process
-    differ by 1e-11 to 1e-10 relative in the energy balance error and the
-    boom heave: the in-process run had taken a log's buoyancy table from the
-    cache under a rounded key, built by another test for a length 3e-17 m
-    off. Keys are exact now; running the capsule-table test first reproduced
-    it, and now gives equal values.)"""
+    """Equal summaries, bit for bit, apart from the wall time. (The
+    buoyancy-table cache is keyed on exact shape values: a key rounded to
+    fewer digits would hand a log the table of a length 3e-17 m off, built
+    by another test, and the summaries would differ by 1e-11 to 1e-10
+    relative in the energy balance error and the boom heave; running the
+    capsule-table test first checks this.)"""
     assert set(a) == set(b)
     for k in a:
         if k == "wall_time_s":

@@ -40,8 +40,8 @@ import time
 
 PAPER_FLOE_STEPS_PER_S = 7e4        # 4000 floes, 250,000 steps in 4 h (800 MHz Pentium 3)
 # untimed steps before a case is timed: both packs settled (docs/performance.md,
-# sessions 14 and 19; spheres, 1.3 kg, ring longer than disks, 0.2 kg; the disk
-# pack, 300 steps until session 18, still rebuilt its lists 19-27 times in 100
+# "The benchmark"; spheres, 1.3 kg, ring longer than disks, 0.2 kg; a disk
+# pack settled only 300 steps still rebuilds its lists 19-27 times in 100
 # timed steps, and rebuilds none in 500 after 3,000)
 DEFAULT_SETTLE = {"disk": 3000, "sphere": 10000}
 

@@ -1,4 +1,4 @@
-"""The CRREL flume scene (SPEC "The CRREL flume scene", paper Figs. 1-3).
+"""The CRREL flume scene (docs/physics.md, "The CRREL flume"; paper Figs. 1-3).
 
 Builds, from a :class:`~ticeboom.scenefile.Case`, a SceneBuilder with
 

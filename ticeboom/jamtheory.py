@@ -1,5 +1,5 @@
 """Ice-jam theory from an equilibrium snapshot (paper Eqs. 6-9, Table 5,
-Figs. 8-9; SPEC "Ice-jam theory outputs").
+Figs. 8-9; docs/physics.md, "Ice-jam theory").
 
 Input: the "end of run" snapshot of a run.h5 (positions, every contact force
 with its point, the water drag on each floe, the thickness probes).

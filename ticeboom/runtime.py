@@ -27,7 +27,7 @@ def cfg_optimization(spheres_only: bool) -> bool:
     dead stores) for the kernels of a scene? Its reaching-definition and
     liveness analyses grow faster than the kernel: the step kernel of a
     scene with disks (the narrow phase inlined) spent most of its compile
-    in them. Measured on the 2-vCPU VM of docs/performance.md (session 22),
+    in them. Measured on the 2-vCPU VM of docs/performance.md,
     cold compiles with it on / off: 108 / 16 s for the bench's disk step on
     one thread, 131 / 25 s on two, 8.5 / 4.7 s for the sphere step; the
     full flume case (two threads, to rest) 401 / 138 s of wall time cold,
@@ -51,8 +51,8 @@ def slot_buffers(n_bodies: int, spheres_only: bool) -> bool:
     contacts.sphere_pairs in local buffers, storing them in the pair's slot
     only where the gather or the host reads them? For scenes of spheres of
     at least SLOT_BUFFER_MIN_BODIES bodies on a CPU, whose slots no longer
-    fit the caches: on the 2-vCPU VM of docs/performance.md (session 23,
-    both versions in one process, 200-step rounds alternated) 16,000
+    fit the caches: on the 2-vCPU VM of docs/performance.md (both
+    versions in one process, 200-step rounds alternated) 16,000
     settled spheres took 1.09-1.10 (one thread) and 1.04-1.12 (two) times
     less a step with the buffers, while 1,000 and 4,000, whose slots stay in cache, were
     5-15 % slower with them. The same run bit for bit either way.
@@ -93,9 +93,7 @@ def kernel_cache_options() -> dict:
     """Taichi's offline kernel cache, kept per source version
     (kernel_cache_dir): on unless TICEBOOM_KERNEL_CACHE=0. A flume's kernels
     then compile once per machine and version (about 60 s) instead of once
-    per process. (Session 6 turned it off by default, blaming it for a resume
-    that differed from the uninterrupted run; the cause was an encoding bug
-    in the reverse pair lists, fixed in Simulation.restore. docs/performance.md.)"""
+    per process."""
     if os.environ.get("TICEBOOM_KERNEL_CACHE", "1") == "0":
         return dict(offline_cache=False)
     cache = kernel_cache_dir()
@@ -108,7 +106,7 @@ def short_source_positions(on: bool = True) -> bool:
     the source line and a row of carets, wrapped by textwrap. On the
     engine's step kernel that formatting was half of the front end (5.0
     against 2.6 s for a 48-disk scene's step, 11.6 against 9.2 s its first
-    step with the LLVM compile; docs/performance.md, session 24). With `on`
+    step with the LLVM compile). With `on`
     the record is the file, line and function alone, which is what a
     kernel's compile error then names; TICEBOOM_SOURCE_EXCERPTS=1 (or
     init(debug=True)) keeps Taichi's own. Returns whether the short form is
@@ -174,7 +172,7 @@ def pin_pool_threads() -> list[int]:
     (team_steps) never share a core. Unpinned, the members of a launch can
     wake on the same vCPU: one then spins at the first barrier while the
     other waits for the core, until the scheduler moves one away. On the
-    2-vCPU VM of docs/performance.md (session 21) the first step of each
+    2-vCPU VM of docs/performance.md the first step of each
     launch took several ms that way (a 300-step launch of 4,000 settled
     spheres: 1.3-1.5 million polls at its first barriers, against at most
     about 50,000 pinned), and 100-step launches took 428-530 against
@@ -285,9 +283,9 @@ def fused_steps(n_bodies: int, spheres_only: bool) -> bool:
     thread is faster than the team step (team_steps). On the 2-vCPU VM of
     docs/performance.md, two threads in the team step took 114-125 against
     171-210 us a step for 1,000 settled spheres, 78-84 against 113-124 for
-    700, 59-72 against 79-82 for 500 (session 14, best of 3 runs, two
-    processes each); 436 against 743 for
-    1,000 disks and 231 against 291 for 400 (session 13). Never on a GPU.
+    700, 59-72 against 79-82 for 500 (best of 3 runs, two processes
+    each); 436 against 743 for 1,000 disks and 231 against 291 for 400.
+    Never on a GPU.
     TICEBOOM_FUSED_STEPS=0 turns it off (one launch per step)."""
     if os.environ.get("TICEBOOM_FUSED_STEPS", "1") == "0":
         return False

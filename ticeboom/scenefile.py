@@ -33,7 +33,7 @@ from .errors import SceneError
 
 @dataclass(frozen=True)
 class Channel:
-    """The flume (Table 3, SPEC "The CRREL flume scene") [m]."""
+    """The flume (Table 3; docs/physics.md, "The CRREL flume") [m]."""
     length: float = 36.6
     width: float = 1.95
     depth: float = 0.173
@@ -70,7 +70,7 @@ class FrictionTable:
     """Coulomb coefficients [-] (Table 3). wall < 0: 1.0 rough, 0.1 smooth.
 
     edge_rule: when ice_edge applies to an ice/ice contact: "both" (both
-    closest points on a rim, SPEC's reading) or "either" (a rim of either
+    closest points on a rim, the code default) or "either" (a rim of either
     floe: edge-on-face contacts, the rafting ones, get ice_edge too).
     """
     ice_flat: float = 0.35

@@ -28,7 +28,7 @@ CARRY_SERIES_MAX = 1e-4
 @ti.func
 def carry_history(ft_old, n):
     """Bring the stored tangential force into the current tangent plane,
-    keeping its magnitude (SPEC "Contact force"): the projection
+    keeping its magnitude (docs/physics.md, "Contact law"): the projection
     p = ft_old - (ft_old.n) n scaled by |ft_old| / |p| = (1 - x)^(-1/2),
     x = (ft_old.n)^2 / |ft_old|^2 (n a unit vector). Where x < CARRY_SERIES_MAX
     (every contact of a settled pack or a drifting cover) the scale is the
@@ -36,7 +36,7 @@ def carry_history(ft_old, n):
     The series keeps a quotient and a square root, about 30 cycles, off
     the chain of dependent operations that bounds a pair's cost: a settled
     4,000-sphere stage 1 took 0.80-0.81 ms against 0.93-0.94
-    (docs/performance.md, session 20). The quotient 1 / |ft_old|^2 depends
+    (docs/performance.md). The quotient 1 / |ft_old|^2 depends
     on the stored force alone, so it is formed while the geometry is."""
     c = ft_old.dot(n)
     ft = ft_old - c * n
@@ -76,7 +76,7 @@ def tangential_force(ft_old, n, vt, kt, dt, mu, fn):
 @ti.func
 def friction_coefficient(mu_flat, mu_edge, edge_a, edge_b, rule_either: ti.template()):
     """mu_e when both sides touch on their rims (or either, with the EITHER rule),
-    else mu_s (SPEC "Edge or flat")."""
+    else mu_s (docs/physics.md, "Edge or flat")."""
     mu = mu_flat
     if ti.static(rule_either):
         if edge_a == 1 or edge_b == 1:

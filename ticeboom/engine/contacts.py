@@ -138,7 +138,7 @@ def static_loads(s: ti.template(), rec):
 
 @ti.func
 def face_blend(gap, pa, face, pc, sn, gap_c, tau):
-    """Near-parallel face contact (SPEC "face-to-face contacts"), as a C1 blend.
+    """Near-parallel face contact (docs/physics.md, "Face contacts"), as a C1 blend.
 
     With u = sn / tau < 1 (sn: sine of the angle between the faces), the gap
     goes from the value at the lens centre (u = 0: a floe lying flat feels no
@@ -293,7 +293,7 @@ def sphere_pairs(s: ti.template(), i, hi, keep, xi, vi, wi, R2i, mi, scale, half
     loop is short enough for both to be in flight: on a settled
     4,000-sphere pack one thread's stage 1 took 0.68-0.69 ms in three
     passes, 0.75-0.76 in two (law, then sums) and 0.80-0.82 in one
-    (docs/performance.md, session 20).
+    (docs/performance.md, "Where a step's time goes").
 
     The passes hand each other the normal, overlap, force and n x F_t in
     the pair's slot (pair_force, pair_delta, pair_lever), or, where
@@ -439,12 +439,11 @@ def body_contacts(s: ti.template(), i, rec, parity, scatter: ti.template(), lo, 
     bodies, lo = 0, hi = n), every reaction goes to its accumulator.
     keep = 1: also store each disk pair's force and lever arm in its slot
     for the host (Simulation.contacts); a launch of many steps keeps them in
-    its last step only (nothing else reads them but the gather; session
-    16 measured the saving on spheres, 712-774 against 738-800 us a
-    settled 4,000-sphere step, docs/performance.md). Since session 20 a
-    scene of spheres stores them every step, for the pass that sums them
-    (sphere_pairs), except with local buffers (Simulation.slot_buffers,
-    session 23), where keep governs them too."""
+    its last step only (nothing else reads them but the gather; on a
+    settled 4,000-sphere step this measured 712-774 against 738-800 us).
+    A scene of spheres stores them every step, for the pass that sums them
+    (sphere_pairs), except with local buffers (Simulation.slot_buffers),
+    where keep governs them too."""
     dt = s.dt[None]
     kt = s.kt[None]
     half_inv_kt = 0.5 / kt               # a released tangential spring gives back |F_t|^2 / (2 k_t)

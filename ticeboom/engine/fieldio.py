@@ -3,8 +3,9 @@
 Taichi's Field.to_numpy and from_numpy compile a kernel for every field
 they see (about 0.1 s each on a CPU), so reading or writing the 140 fields
 of a simulation's state (Simulation.full_state, restore, a checkpoint)
-compiled 140 kernels each way: 14 s for the first checkpoint of a process,
-and a resume's restore twice as many (docs/performance.md, session 24). A
+one field at a time would compile 140 kernels each way: about 14 s for
+the first checkpoint of a process, and twice as many for a resume's
+restore (docs/performance.md, "Compile and start-up"). A
 FieldBlock copies a fixed set of fields with one kernel per element type
 (f64, i32, i64, ...), compiled the first time it is used: every field is
 one loop of that kernel (serial on a CPU, parallel on a GPU), over a flat

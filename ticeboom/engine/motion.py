@@ -59,7 +59,7 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
     whose norm is |q| sqrt(a^2 + b^2 |w|^2). The same scheme to rounding;
     the two normalisations are scalars, off the chain of the second
     product (stage 2 alone on the settled 4,000-disk pack, one thread:
-    445-462 against 515-537 us a step, docs/performance.md, session 25)."""
+    445-462 against 515-537 us a step for the form with two products)."""
     qn = q
     if ti.static(exponential):
         qn = quat.exp_step(q, w_new, dt).normalized()
@@ -120,8 +120,7 @@ def fixed_identity(s: ti.template(), q) -> ti.i32:
     (Numerics.sphere_orientation = False) and this body's is the world's
     (q = 1 exactly): R(q) v = v there to the bit (quaternion.rotate with a
     zero vector part), so the two rotations of a step are skipped (about
-    3 % of a settled 4,000-sphere step on one thread: docs/performance.md,
-    session 16)."""
+    3 % of a settled 4,000-sphere step on one thread)."""
     same = 0
     if ti.static(s.spheres_only and not s.orientation):
         if q[0] == 1.0 and q[1] == 0.0 and q[2] == 0.0 and q[3] == 0.0:

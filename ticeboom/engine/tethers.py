@@ -2,7 +2,7 @@
 
 A tether joins two ends; an end is a point of a body (x + s R1 axis: for a
 boom log s = -1 and +1 are the ends of its core) or a fixed anchor (a load
-cell at a wall). Force along the tether (SPEC "Boom"):
+cell at a wall). Force along the tether (docs/physics.md, "The boom and its cable"):
 
     F = max(0, k (L - L0) + c dL/dt)   if L > L0,   else 0
 
