@@ -18,7 +18,7 @@ def compile_options() -> dict:
     same results bit for bit, and ran 9 % slower on a disk pack and between
     3 % faster and 32 % slower in noisy flume profiles; the test
     suite, which builds dozens of layouts for short runs, turns it off
-    (tests/conftest.py). docs/performance.md, "Compile time"."""
+    (tests/conftest.py). docs/performance.md, "Compile and start-up"."""
     return dict(advanced_optimization=os.environ.get("TICEBOOM_ADVANCED_OPT", "1") != "0")
 
 
