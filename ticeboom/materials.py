@@ -10,6 +10,11 @@ RHO_ICE = 920.0      # kg/m^3
 RHO_WATER = 1000.0   # kg/m^3
 PAPER_R1 = 0.0625    # m, d = 140 mm
 PAPER_R2 = 0.0075    # m, h = 15 mm
+# The boom logs: "the same density as the model boom", which the paper does
+# not give. A wooden dowel between air-dry and soaked: yellow birch is about
+# 690 kg/m^3 at 12 % moisture and about 930 kg/m^3 green (Wood Handbook,
+# FPL-GTR-190, Table 5-3a: specific gravity 0.62 and 0.55); the middle.
+BOOM_DENSITY = 800.0  # kg/m^3
 
 
 @dataclass(frozen=True)
@@ -30,7 +35,7 @@ class Friction:
         return cls(wall=1.0 if walls == "rough" else 0.1)
 
 
-def add_paper_materials(sb, friction: Friction | None = None, boom_density: float = 550.0):
+def add_paper_materials(sb, friction: Friction | None = None, boom_density: float = BOOM_DENSITY):
     """Add materials ice, boom, wall, bed, barrier and their friction to a SceneBuilder."""
     fr = friction or Friction()
     sb.add_material("ice", RHO_ICE)

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SceneError
+from .materials import BOOM_DENSITY
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class Water:
     vw2: float = 0.153
     area: str = "section"
     section_length: float = 1.0
-    drag_point: str = "centre"            # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
+    drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class Boom:
     segments: int = 7
     segment_length: float = 0.305         # m
     segment_diameter: float = 0.028       # m
-    density: float = 550.0                # kg/m^3 (assumed: dry pine)
+    density: float = BOOM_DENSITY         # kg/m^3 (materials.BOOM_DENSITY: a wooden dowel, docs/physics.md)
     sag: float = 0.43                     # m, downstream, at rest (logs 1 cm apart: about 0.43)
     end_link: float = 0.02                # m, cable from the anchor to the first log
     cable_stiffness: float = 4000.0       # N/m per link
