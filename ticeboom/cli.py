@@ -1,4 +1,5 @@
-"""Command line: `ticeboom demo`, `run`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`, `bench`."""
+"""Command line: `ticeboom demo`, `run`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`, `bench`,
+`stability`, `layer-strength`."""
 import argparse
 import json
 import sys
@@ -88,6 +89,27 @@ def _bench(args) -> int:
 def _stability(args) -> int:
     from .stability import main as stability_main
     return stability_main(args)
+
+
+def _layer_strength(args) -> int:
+    from . import init
+    from .layer_strength import StrengthCase, run_strength
+    init(args.arch, threads=args.threads or 1)
+    rows = []
+    for vw in args.vw:
+        for seed in args.seeds:
+            c = StrengthCase(vw=vw, cd=args.cd, width=args.width, length=args.length, edge_rule=args.edge_rule,
+                             drag_point=args.drag_point, tilt=args.tilt, heave=args.heave, seconds=args.seconds,
+                             seed=seed)
+            r = run_strength(c)
+            rows.append(r.as_dict())
+            print(f"f = {c.load_per_width:6.2f} N/m (Vw {vw:.3f} m/s) seed {seed}: {r.off_layer:3d} of {r.floes} "
+                  f"floes off the layer ({r.above} above, {r.below} below), H {1000 * r.H:.1f} mm, "
+                  f"length {r.final_length:.2f} m", flush=True)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(rows, indent=1))
+    return 0
 
 
 def _backend_args(p):
@@ -197,6 +219,22 @@ def main(argv=None) -> int:
     st.add_argument("--out", default=None, help="write this JSON (e.g. docs/results/stability.json)")
     st.add_argument("--threads", type=int, default=1)
     st.set_defaults(func=_stability)
+    ls = sub.add_parser("layer-strength", help="the load per width at which a single layer of floes rafts "
+                                               "(a strip pushed onto a barrier by Eq. 4)")
+    ls.add_argument("--vw", type=float, nargs="+", required=True, help="water speeds [m/s] (load tau Lc per width)")
+    ls.add_argument("--cd", type=float, default=0.035, help="drag coefficient (default 0.035)")
+    ls.add_argument("--width", type=float, default=1.0, help="strip width [m] (default 1)")
+    ls.add_argument("--length", type=float, default=4.0, help="layer length Lc [m] (default 4)")
+    ls.add_argument("--edge-rule", default="both", choices=["both", "either"], help="where mu_e applies")
+    ls.add_argument("--drag-point", default="underside", choices=["centre", "underside"],
+                    help="where a floe's Eq. 4 share acts (default underside)")
+    ls.add_argument("--tilt", type=float, default=0.0, help="random initial tilt, standard deviation [rad]")
+    ls.add_argument("--heave", type=float, default=0.0, help="random initial height offset, standard deviation [m]")
+    ls.add_argument("--seconds", type=float, default=30.0, help="simulated time [s] (default 30)")
+    ls.add_argument("--seeds", type=int, nargs="+", default=[1], help="seeds (default 1)")
+    ls.add_argument("--out", default=None, help="write the results as JSON")
+    _backend_args(ls)
+    ls.set_defaults(func=_layer_strength)
     args = p.parse_args(argv)
     try:
         return args.func(args)

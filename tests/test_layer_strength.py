@@ -1,0 +1,26 @@
+"""The layer-strength strip (ticeboom.layer_strength): a single layer of
+paper floes pushed onto a barrier by Eq. 4."""
+import pytest
+
+from ticeboom.layer_strength import StrengthCase, run_strength
+
+
+def test_a_lightly_loaded_layer_stays_one_floe_thick():
+    # tau Lc = 1/2 0.035 1000 0.1^2 x 1 m = 0.18 N/m: far below any rafting load
+    r = run_strength(StrengthCase(vw=0.1, width=0.5, length=1.0, seconds=3.0))
+    assert r.case.load_per_width == pytest.approx(0.175)
+    assert r.floes > 15 and r.off_layer == 0
+    assert r.H == pytest.approx(0.015, abs=2e-4)           # the flat-ended probes read one layer
+    assert r.energy_balance_error < 5e-3
+
+
+@pytest.mark.slow
+def test_only_the_underside_drag_lets_an_overloaded_layer_raft():
+    # 11 N/m on a 1 m layer: with Eq. 4's share at the centre a layer of identical flat
+    # floes has no moment to start a raft and stays one floe thick; at the underside the
+    # share tilts the floes and the layer thickens.
+    kw = dict(vw=0.8, width=0.5, length=1.0, seconds=6.0)
+    centre = run_strength(StrengthCase(drag_point="centre", **kw))
+    under = run_strength(StrengthCase(drag_point="underside", **kw))
+    assert centre.off_layer == 0
+    assert under.off_layer >= 3 and under.H > centre.H + 2e-3

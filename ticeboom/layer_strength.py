@@ -1,0 +1,132 @@
+"""Strength of a single layer of floes: at what load per width it rafts.
+
+A strip of channel (width W, walls of friction mu_w), holding a jittered
+hexagonal single layer of the paper's floes over a length Lc upstream of a
+barrier, is pushed onto the barrier by the streamwise drag of Eq. 4. At rest
+the load per width carried to the barrier is about f = tau Lc (frictionless
+walls), with tau = 1/2 Cd rho_w Vw^2 the under-ice shear. A run of `seconds`
+reports how many floes left the layer's floating height by more than 4 mm
+(rafted on top or dived under), the probed thickness H (docs/physics.md,
+"Measurements") and the layer's final length.
+
+The layer starts at the floating height of a flat floe; `tilt` [rad] gives
+each floe a random initial tilt (normal deviation N(0, tilt) about a random
+horizontal axis) and `heave` [m] a random initial height offset N(0, heave),
+seeded: how strong the layer is against a given disturbance. Used to find
+what starts a raft (docs/flume_results.md, "What starts a raft").
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .buoyancy_tables import draft_flat
+from .builder import ContactParams, Numerics, SceneBuilder
+from .engine.kinds import EdgeRule
+from .materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, Friction, add_paper_materials
+from .measure import probe_thickness
+
+OFF_LAYER = 0.004          # m: a floe this far off the floating height has left the layer
+
+
+@dataclass(frozen=True)
+class StrengthCase:
+    """One layer-strength run. Lengths [m], speeds [m/s], time [s], angles [rad]."""
+    vw: float                       # water speed of Eq. 4
+    cd: float = 0.035               # drag coefficient (Table 4, rough 0.053 phase 1)
+    width: float = 1.0              # strip width
+    length: float = 4.0             # layer length Lc
+    wall_friction: float = 0.0      # mu_w of the strip's walls and barrier
+    edge_rule: str = "both"
+    drag_point: str = "underside"
+    tilt: float = 0.0
+    heave: float = 0.0
+    seconds: float = 30.0
+    dt: float = 1e-3
+    seed: int = 1
+
+    @property
+    def tau(self) -> float:
+        """Under-ice shear 1/2 Cd rho_w Vw^2 [Pa]."""
+        return 0.5 * self.cd * RHO_WATER * self.vw ** 2
+
+    @property
+    def load_per_width(self) -> float:
+        """tau Lc [N/m]: the load per width at the barrier with frictionless walls."""
+        return self.tau * self.length
+
+
+@dataclass(frozen=True)
+class StrengthResult:
+    case: StrengthCase
+    floes: int
+    off_layer: int                  # floes more than OFF_LAYER off the floating height
+    above: int                      # ... of them above it (rafted on top)
+    below: int                      # ... below it (dived under)
+    max_tilt: float                 # largest angle of a normal from vertical [rad]
+    H: float                        # probed thickness [m]
+    final_length: float             # layer length at the end [m]
+    energy_balance_error: float
+    wall_time: float                # [s]
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["case"]["tau_Pa"] = self.case.tau
+        d["case"]["load_per_width_N_m"] = self.case.load_per_width
+        return d
+
+
+def layer_positions(case: StrengthCase, rng) -> np.ndarray:
+    """Floe centres (n, 2) [m]: hexagonal rows of pitch 146 mm upstream of
+    the barrier at x = Lc + 0.5, jittered by a quarter of the gap."""
+    rho = PAPER_R1 + PAPER_R2
+    pitch = 0.146
+    jit = 0.25 * (pitch - 2 * rho)
+    xb = case.length + 0.5
+    rows, xr, k = [], xb - rho - jit - 1e-3, 0
+    while xr > xb - case.length:
+        ys = np.arange(rho + jit + 1e-3 + 0.5 * pitch * (k % 2), case.width - rho - jit - 1e-3, pitch)
+        rows.append(np.c_[np.full(len(ys), xr), ys])
+        xr -= pitch * np.sqrt(3) / 2
+        k += 1
+    xy = np.concatenate(rows)
+    return xy + rng.uniform(-jit, jit, xy.shape)
+
+
+def run_strength(case: StrengthCase) -> StrengthResult:
+    """Build the strip, run it for case.seconds and measure the layer
+    (Taichi must be initialised: ticeboom.init)."""
+    rng = np.random.default_rng(case.seed)
+    R1, R2 = PAPER_R1, PAPER_R2
+    zc = draft_flat(R1, R2, RHO_ICE, RHO_WATER)
+    xb = case.length + 0.5
+    sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()]),
+                      numerics=Numerics(dt=case.dt))
+    add_paper_materials(sb, Friction(wall=case.wall_friction, barrier=case.wall_friction))
+    sb.set_water(cd=case.cd, vw=case.vw, width=case.width, x_range=(0.0, xb + 0.5), drag_point=case.drag_point)
+    sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
+    sb.add_plane((0, case.width, 0), (0, -1, 0), "wall", name="wall_right")
+    sb.add_plane((0, 0, -0.18), (0, 0, 1), "bed", name="bed")
+    sb.add_plane((xb, 0, 0), (-1, 0, 0), "barrier", name="barrier", depth=0.05)
+    xy = layer_positions(case, rng)
+    n = len(xy)
+    z = zc + case.heave * rng.standard_normal(n)
+    ang = case.tilt * rng.standard_normal(n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    q = np.c_[np.cos(ang / 2), np.sin(ang / 2) * np.cos(phi), np.sin(ang / 2) * np.sin(phi), np.zeros(n)]
+    sb.add_floes(np.c_[xy, z], R1, R2, q=q)
+    sim = sb.build()
+    t0 = time.perf_counter()
+    sim.advance(int(round(case.seconds / case.dt)), loads=False)
+    wall = time.perf_counter() - t0
+    s = sim.state()
+    dz = s["x"][:, 2] - zc
+    pts = np.c_[rng.uniform(xb - 0.9 * case.length, xb - 0.1, 500), rng.uniform(0.02, case.width - 0.02, 500)]
+    H = probe_thickness(s["x"], s["normal"], R1, R2, pts)
+    return StrengthResult(case=case, floes=n, off_layer=int((np.abs(dz) > OFF_LAYER).sum()),
+                          above=int((dz > OFF_LAYER).sum()), below=int((dz < -OFF_LAYER).sum()),
+                          max_tilt=float(np.arccos(np.clip(np.abs(s["normal"][:, 2]), 0, 1)).max()),
+                          H=float(np.nanmean(H)), final_length=float(np.ptp(s["x"][:, 0]) + 2 * (R1 + R2)),
+                          energy_balance_error=float(sim.energy().balance_error), wall_time=wall)
