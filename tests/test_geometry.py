@@ -30,6 +30,7 @@ import pytest
 from scipy.optimize import minimize
 
 import ticeboom
+from geometry_reference import disk_disk_reference
 
 N_PROBE = 400
 R_FLOE = 0.0625          # paper's floe core radius (m)
@@ -1024,7 +1025,7 @@ def test_disk_disk_matches_reference(probe):
             for r in ti.static(range(2)):
                 pa, pb, face, pc, sn, gc = geo.disk_disk(a, an, Ra[i], b, bn, Rb[i], tol)
                 if ti.static(r == 1):
-                    pa, pb, face, pc, sn, gc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+                    pa, pb, face, pc, sn, gc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
                 for k in ti.static(range(3)):
                     out[r, i, k] = pa[k]
                     out[r, i, 3 + k] = pb[k]
@@ -1164,7 +1165,7 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
             w0 = ti.math.vec2(warm[i, 0], warm[i, 1])
             pa, pb, face, pc, sn, gc, w = geo.disk_disk_warm(a, an, Ra[i], b, bn, Rb[i], tol, w0)
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             for k in ti.static(range(3)):
                 out[0, i, k] = pa[k]
                 out[0, i, 3 + k] = pb[k]
@@ -1221,7 +1222,7 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
     # full rim scan.
     import taichi as ti
     from ticeboom.engine import geometry as geo
-    monkeypatch.setattr(geo, "WARM_ITERS", 0)
+    monkeypatch.setattr(geo.warm, "WARM_ITERS", 0)
 
     @ti.kernel
     def run(pose: ti.types.ndarray(), Ra: ti.types.ndarray(), Rb: ti.types.ndarray(),
@@ -1230,7 +1231,7 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
             a, an, b, bn = ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0)
             for m in ti.static(range(3)):       # pose rows: ca, na, cb, nb
                 a[m], an[m], b[m], bn[m] = pose[i, m], pose[i, 3 + m], pose[i, 6 + m], pose[i, 9 + m]
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             ok, p, q, g, w = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i],
                                          ti.math.vec2(ti.cos(warm[i]), ti.sin(warm[i])))
             for k in ti.static(range(3)):        # (p, q) of the warm path, (pa, pb) of the reference
@@ -1270,7 +1271,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
     import taichi as ti
     from ticeboom.engine import geometry as geo
     if probe_size is not None:
-        monkeypatch.setattr(geo, "WARM_FLAT_PROBE", probe_size)
+        monkeypatch.setattr(geo.warm, "WARM_FLAT_PROBE", probe_size)
 
     @ti.kernel
     def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), cb: ti.types.ndarray(), nb: ti.types.ndarray(),
@@ -1280,7 +1281,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
             an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
             b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, R, b, bn, R, 1e-4)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, R, b, bn, R, 1e-4)
             va, p1, q1, g1 = geo.rim_over_face(a, an, R, b, bn, R)
             vb, p2, q2, g2 = geo.rim_over_face(b, bn, R, a, an, R)
             rw = geo.rim_direction(rpa, a, an)
