@@ -1331,28 +1331,3 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
         assert c[:, 2].max() < 1e-9
     else:
         assert np.all(c[:, 3] == 0) and np.all(c[:, 4] == 1)          # left to the closed forms
-
-
-def test_checkpoint_warm_angles_become_rim_directions(probe):
-    # A checkpoint of session 17 and before kept each warm start as
-    # 8 + the rim angle (0: none); restore() turns it into the rim direction
-    # (cos, sin) kept since, so such a run resumes with its warm starts.
-    from ticeboom.bench import bench_pack
-    from ticeboom.engine.solver import warm_directions
-    w = warm_directions(np.array([[0.0, 8.0], [8.0 + np.pi / 2, 7.0]]))
-    assert np.array_equal(w[0, 0], [0.0, 0.0])
-    assert np.allclose(w[0, 1], [1.0, 0.0], atol=1e-15) and np.allclose(w[1, 0], [0.0, 1.0], atol=1e-15)
-    assert np.allclose(w[1, 1], [np.cos(-1.0), np.sin(-1.0)], atol=1e-15)
-    sim = bench_pack(64, sphere=False).build()
-    sim.advance(30, loads=False)
-    arrays, host = sim.full_state()
-    warm = arrays["pair_warm"]
-    has = np.linalg.norm(warm, axis=-1) > 0.5
-    assert has.sum() > 10                            # the pack's rim searches left warm starts
-    old = dict(arrays)
-    old["pair_warm"] = np.where(has, 8.0 + np.arctan2(warm[..., 1], warm[..., 0]), 0.0)
-    old["old_warm"] = np.zeros(warm.shape[:2])
-    sim.restore(old, host)
-    back = sim.pair_warm.to_numpy()
-    assert np.allclose(back, warm, rtol=0, atol=1e-15) and np.array_equal(back[~has], warm[~has])
-    assert np.array_equal(sim.old_warm.to_numpy(), np.zeros_like(warm))

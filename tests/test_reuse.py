@@ -240,18 +240,16 @@ def test_planes_beyond_reach_are_skipped_without_changing_a_bit():
     assert np.array_equal(l0, l1) and d0 == d1 > 0.0
 
 
-def test_checkpoint_without_plane_lists_restores_checking_every_plane():
+def test_state_of_another_format_is_refused_naming_the_format():
+    # restore() takes a state of its own format only (restart.FORMAT_VERSION)
+    # and says so; a state without a format, or with another, is not converted
+    from ticeboom.engine.restart import FORMAT_VERSION
     sim = _spheres_at_walls(0)
-    sim.advance(300, loads=False)
+    sim.advance(30, loads=False)
     arrays, host = sim.full_state()
-    x_ref = None
-    ref = _spheres_at_walls(0)
-    ref.advance(600, loads=False)
-    x_ref = ref.state()["x"]
-    ref.release()
-    old = {k: v for k, v in arrays.items() if k not in sim._PLANE_FIELDS}
-    sim.restore(old, host)
-    assert (sim.body_planes.to_numpy() == -1).all()        # every plane until the next build
-    sim.advance(300, loads=False)
-    assert np.array_equal(sim.state()["x"], x_ref)
+    assert host["format"] == FORMAT_VERSION
+    for bad in ({k: v for k, v in host.items() if k != "format"}, {**host, "format": FORMAT_VERSION - 1}):
+        with pytest.raises(tb.SceneError, match=rf"checkpoint\.format.*state format {FORMAT_VERSION}"):
+            sim.restore(arrays, bad)
+    sim.restore(arrays, host)                               # its own format: restored
     sim.release()

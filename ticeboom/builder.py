@@ -2,162 +2,22 @@
 
 A :class:`SceneBuilder` collects bodies, materials and options as numpy
 arrays; :meth:`SceneBuilder.build` validates them, freezes them into a
-:class:`SceneData` and allocates the Taichi fields of a
+:class:`~ticeboom.engine.scene.SceneData` (the options: ContactParams,
+Numerics, WaterParams, from the same module) and allocates the Taichi fields of a
 :class:`~ticeboom.engine.solver.Simulation`. SI units throughout.
 """
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from .engine.kinds import BodyKind, EdgeRule, RotationScheme
+from .engine.kinds import BodyKind
+from .engine.scene import ContactParams, Numerics, SceneData, WaterParams  # noqa: F401 (re-exported)
+from .engine.solver import Simulation
 from .errors import SceneError, StabilityWarning
 from .shapes import capsule_mass_properties, disk_mass_properties
-
-
-@dataclass(frozen=True)
-class ContactParams:
-    """Contact law of Eqs. 1-3 (Table 3 defaults).
-
-    kn: normal stiffness [N/m]; eta: normal viscosity [kg/s];
-    kt_ratio: k_t / k_n [-]; edge_rule: when mu_edge applies (EdgeRule).
-    """
-    kn: float = 2000.0
-    eta: float = 5.15
-    kt_ratio: float = 0.6
-    edge_rule: EdgeRule = EdgeRule.BOTH
-
-
-@dataclass(frozen=True)
-class Numerics:
-    """Numerical options.
-
-    dt: time step [s]; skin: Verlet-list skin [m] (lists are rebuilt when a
-    body's surface may have moved skin/2); face_angle: angle [rad] between
-    two faces below which a contact is blended towards a face contact at the
-    lens centre (0: the paper's pure closest point, lens centre only when
-    exactly parallel);
-    max_neighbours: pair slots per body; max_static_neighbours: static
-    segments per body; rotation: RotationScheme; max_speed: instability
-    guard [m/s]; max_overlap: instability guard on an overlap, as a fraction
-    of the two dilation radii (1: the cores touch; default 0.9, so intersecting cores always trip it) [-]; load_chunk: steps of static-body loads buffered on device;
-    check_stability: refuse dt above the stability limit at build (False only to stress-test the guards).
-    reuse_distance: resting-pair shortcut [m] (0: off). A disk-disk pair
-    that is not a face contact keeps the closest points of its last
-    narrow-phase evaluation, carried rigidly with both bodies, while the
-    pose of one body relative to the other has moved no core point by more
-    than this (offset change plus rim chord of the relative rotation, seen
-    from the first body's frame) since then; the carried points are
-    feasible, so the gap is over-estimated by at most about
-    reuse_distance^2 / R1 (the distance is stationary at the closest
-    points). Floes at rest in a jam, or a jam creeping as a block, then
-    skip the rim search.
-    sphere_orientation: integrate the orientation quaternion of a scene
-    whose bodies are all spheres (R1 = 0). A sphere's orientation enters no
-    force (its inertia is isotropic and its contacts, buoyancy and drag do
-    not depend on it), so False keeps q at its initial value, as LAMMPS' fix
-    nve/sphere does, and skips the quaternion update; the angular velocity
-    is then that of the initial body frame. Must stay True where any body
-    is a disk with R1 > 0 or a capsule.
-    energy_bookkeeping: record the energy dissipated by the dashpots,
-    Coulomb slip and tether dampers and the work of the water drag, per body
-    and step (Simulation.energy's damping, slip, drag_work and
-    balance_error). False compiles that out of stage 1, which changes no
-    force and no trajectory (the same state bit for bit) and saved 7-10 %
-    of a settled 4,000-sphere step on one thread (docs/performance.md);
-    energy() then reports those terms, the balance error and its residual
-    as NaN (the stored terms are still computed). A flume run always keeps it (its energy guard reads
-    the balance).
-    """
-    dt: float = 1e-3
-    skin: float = 4e-3
-    face_angle: float = 0.01
-    max_neighbours: int = 32
-    max_static_neighbours: int = 8
-    rotation: RotationScheme = RotationScheme.WALTON_BRAUN
-    max_speed: float = 50.0
-    max_overlap: float = 0.9
-    load_chunk: int = 1000
-    check_stability: bool = True
-    reuse_distance: float = 0.0
-    sphere_orientation: bool = True
-    energy_bookkeeping: bool = True
-
-
-@dataclass(frozen=True)
-class WaterParams:
-    """Water (SPEC "Water"). Surface at z = 0, water below.
-
-    cd: drag coefficient Cd [-]; vw: water speed V_w [m/s] along +x;
-    width: channel width w [m] (section area w dx of Eq. 4); x_range:
-    (x0, x1) [m] covered by drag sections; dx: section length [m];
-    rho: water density [kg/m^3]; area: "section" (paper: w dx) or
-    "covered" (sum of the visible floes' planar areas, capped at w dx);
-    buoyancy: apply buoyancy from look-up tables.
-    """
-    cd: float
-    vw: float
-    width: float
-    x_range: tuple
-    dx: float = 1.0
-    rho: float = 1000.0
-    area: str = "section"
-    buoyancy: bool = True
-
-
-@dataclass
-class SceneData:
-    """Frozen, validated scene: what never changes plus the initial state."""
-    # dynamic bodies, shape (n,) or (n, k)
-    kind: np.ndarray
-    R1: np.ndarray
-    R2: np.ndarray
-    mass: np.ndarray
-    inertia: np.ndarray        # (n, 3) principal, body frame [kg m^2]
-    material: np.ndarray
-    x: np.ndarray              # (n, 3) [m]
-    v: np.ndarray              # (n, 3) [m/s]
-    q: np.ndarray              # (n, 4) unit quaternion (w, x, y, z)
-    w: np.ndarray              # (n, 3) angular velocity, body frame [rad/s]
-    # static bodies
-    seg_a: np.ndarray          # (s, 3)
-    seg_b: np.ndarray
-    seg_radius: np.ndarray
-    seg_material: np.ndarray
-    plane_point: np.ndarray    # (p, 3)
-    plane_normal: np.ndarray   # (p, 3) unit, pointing to the side bodies live on
-    plane_material: np.ndarray
-    plane_active: np.ndarray
-    plane_depth: np.ndarray    # (p,) [m] bodies deeper than this behind the plane do not feel it
-    static_names: list[str]    # planes first, then segments, then tether anchors
-    # materials and options
-    material_names: list[str]
-    mu_flat: np.ndarray        # (nm, nm)
-    mu_edge: np.ndarray
-    gravity: np.ndarray
-    contact: ContactParams
-    numerics: Numerics
-    domain_lo: np.ndarray
-    domain_hi: np.ndarray
-    water: WaterParams | None = None
-    active: np.ndarray | None = None     # (n,) 1: in the run, 0: waiting (a feed) or removed
-    roll_lock: np.ndarray | None = None  # (n,) 1: no spin about the body axis (boom logs)
-    # elastic tension-only tethers (a span cable), shape (t, 2, ...): end k is
-    # body tether_body[t, k] at fraction tether_s[t, k] of its core half-length
-    # along its axis, or (tether_body = -1) the fixed anchor tether_anchor[t, k]
-    tether_body: np.ndarray | None = None
-    tether_s: np.ndarray | None = None
-    tether_anchor: np.ndarray | None = None
-    tether_k: np.ndarray | None = None       # stiffness [N/m]
-    tether_c: np.ndarray | None = None       # damping [N s/m]
-    tether_rest: np.ndarray | None = None    # rest length [m]
-    tether_names: list[str] | None = None
-
-    @property
-    def n_bodies(self) -> int:
-        return len(self.kind)
 
 
 def _as_array(name, value, n, width=None, dtype=float):
@@ -226,7 +86,7 @@ class SceneBuilder:
 
     def set_friction(self, a: str, b: str, mu: float, mu_edge: float | None = None):
         """Coulomb friction between materials a and b: mu for contacts on a flat
-        face, mu_edge (default mu) for rim-to-rim contacts (SPEC edge rule)."""
+        face, mu_edge (default mu) for rim-to-rim contacts (docs/physics.md, "Edge or flat")."""
         mu_edge = mu if mu_edge is None else mu_edge
         for nm, val in (("mu", mu), ("mu_edge", mu_edge)):
             if not (np.isfinite(val) and val >= 0):
@@ -502,7 +362,6 @@ class SceneBuilder:
     def build(self):
         """Validate, allocate the device fields (or reuse released ones of
         the same layout: Simulation.create) and return a Simulation."""
-        from .engine.solver import Simulation
         return Simulation.create(self.freeze())
 
 
@@ -522,7 +381,7 @@ def dense_pack_warning(dt: float, dt_lim: float) -> str:
 def stability_limit(mass, R1, inertia, kn) -> float:
     """Smallest 2 sqrt(m_eff / k_n) over the bodies [s]: m_eff = m for a
     centre-line contact and 1/(1/m + R1^2/I_transverse) for a force at the rim
-    of a flat floe (SPEC "Motion")."""
+    of a flat floe (docs/physics.md, "Motion")."""
     m = np.asarray(mass)
     it = np.asarray(inertia)[:, 0]
     m_rim = 1.0 / (1.0 / m + np.asarray(R1) ** 2 / it)

@@ -14,7 +14,7 @@ class StaticKind(IntEnum):
 
 
 class EdgeRule(IntEnum):
-    """Which ice/ice friction applies (SPEC "Edge or flat")."""
+    """Which ice/ice friction applies (docs/physics.md, "Edge or flat")."""
     BOTH = 0      #: mu_edge only when both sides touch on their rims (default)
     EITHER = 1    #: mu_edge when either side touches on its rim
 
