@@ -9,7 +9,7 @@ find the same minimum.
 """
 import taichi as ti
 
-from ticeboom.engine.geometry import RIM_ITERS, _rim_eval, face_lens, rim_over_face, rim_scan
+from ticeboom.engine.geometry import RIM_ITERS, _rim_eval, face_lens, nearer_side, rim_over_face, rim_scan
 
 
 @ti.func
@@ -83,11 +83,6 @@ def disk_disk_reference(ca, na, Ra, cb, nb, Rb, par_tol):
     else:
         a1, b1, ga = rim_vs_disk(ca, na, Ra, cb, nb, Rb)
         b2, a2, gb = rim_vs_disk(cb, nb, Rb, ca, na, Ra)
-        if ga <= gb:
-            pa = a1
-            pb = b1
-        else:
-            pa = a2
-            pb = b2
+        pa, pb = nearer_side(a1, b1, ga, a2, b2, gb)
     face, pc, sn, gap_c = face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
     return pa, pb, face, pc, sn, gap_c

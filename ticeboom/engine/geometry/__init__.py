@@ -42,7 +42,7 @@ fixed-point certificate), disk_disk (the disk pair), dispatch (by body kind).
 The names are re-exported here; a tuning constant (WARM_ITERS, ...) is read
 by the kernels from its own module when they compile.
 """
-from .disk_disk import closed_forms, disk_disk, disk_disk_warm, face_lens
+from .disk_disk import closed_forms, disk_disk, disk_disk_warm, face_lens, nearer_side
 from .dispatch import body_body, body_plane, body_static_segment
 from .primitives import (EDGE_FRAC, SEG_ITERS, SMALL_TURN, _disk_residual, _newton_bracket_step, _refine_segment,
                          _seg_eval2, _seg_slope, disk_plane, disk_segment, on_rim, perpendicular_basis, point_disk,
@@ -52,7 +52,8 @@ from .rim import (RIM_ITERS, RIM_SAMPLES, _refine_rim, _rim_eval, _rim_eval2, ri
 from .warm import (FIXED_POINT_TOL, WARM_CERTIFY_STEP, WARM_FLAT, WARM_FLAT_PROBE, WARM_ITERS, WARM_STEP_TOL,
                    _certified_rim_point, _flat_probe, has_warm, is_fixed_point, rim_warm, rim_warm_flat, warm_none)
 
-__all__ = ["closed_forms", "disk_disk", "disk_disk_warm", "face_lens", "body_body", "body_plane", "body_static_segment",
+__all__ = ["closed_forms", "disk_disk", "disk_disk_warm", "face_lens", "nearer_side", "body_body", "body_plane",
+           "body_static_segment",
            "EDGE_FRAC", "SEG_ITERS", "SMALL_TURN", "_disk_residual", "_newton_bracket_step", "_refine_segment",
            "_seg_eval2", "_seg_slope", "disk_plane", "disk_segment", "on_rim", "perpendicular_basis", "point_disk",
            "segment_ends", "segment_plane", "segment_segment", "turn_to", "vec2", "vec3", "RIM_ITERS", "RIM_SAMPLES",

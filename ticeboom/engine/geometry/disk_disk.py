@@ -38,6 +38,18 @@ def face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol):
 
 
 @ti.func
+def nearer_side(a1, b1, ga, a2, b2, gb):
+    """The closest points (pa, pb) of the nearer side: (a1, b1) of A's rim
+    where its squared distance ga <= gb, else (a2, b2) of B's rim."""
+    pa = a2
+    pb = b2
+    if ga <= gb:
+        pa = a1
+        pb = b1
+    return pa, pb
+
+
+@ti.func
 def disk_disk(ca, na, Ra, cb, nb, Rb, par_tol):
     """disk_disk_warm without a warm start."""
     pa, pb, face, pc, sn, gap_c, warm = disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm_none())
@@ -164,11 +176,6 @@ def disk_disk_warm(ca, na, Ra, cb, nb, Rb, par_tol, warm):
                 pw = a2
             if on_rim(pw, ca, Ra):
                 warm_out = rim_direction(pw, ca, na)
-        if ga <= gb:
-            pa = a1
-            pb = b1
-        else:
-            pa = a2
-            pb = b2
+        pa, pb = nearer_side(a1, b1, ga, a2, b2, gb)
     face, pc, sn, gap_c = face_lens(ca, na, Ra, cb, nb, Rb, pa, par_tol)
     return pa, pb, face, pc, sn, gap_c, warm_out
