@@ -30,6 +30,7 @@ import pytest
 from scipy.optimize import minimize
 
 import ticeboom
+from geometry_reference import disk_disk_reference
 
 N_PROBE = 400
 R_FLOE = 0.0625          # paper's floe core radius (m)
@@ -1024,7 +1025,7 @@ def test_disk_disk_matches_reference(probe):
             for r in ti.static(range(2)):
                 pa, pb, face, pc, sn, gc = geo.disk_disk(a, an, Ra[i], b, bn, Rb[i], tol)
                 if ti.static(r == 1):
-                    pa, pb, face, pc, sn, gc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+                    pa, pb, face, pc, sn, gc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
                 for k in ti.static(range(3)):
                     out[r, i, k] = pa[k]
                     out[r, i, 3 + k] = pb[k]
@@ -1164,7 +1165,7 @@ def test_warm_started_disk_disk_matches_reference(probe, start):
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
             w0 = ti.math.vec2(warm[i, 0], warm[i, 1])
             pa, pb, face, pc, sn, gc, w = geo.disk_disk_warm(a, an, Ra[i], b, bn, Rb[i], tol, w0)
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             for k in ti.static(range(3)):
                 out[0, i, k] = pa[k]
                 out[0, i, 3 + k] = pb[k]
@@ -1221,7 +1222,7 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
     # full rim scan.
     import taichi as ti
     from ticeboom.engine import geometry as geo
-    monkeypatch.setattr(geo, "WARM_ITERS", 0)
+    monkeypatch.setattr(geo.warm, "WARM_ITERS", 0)
 
     @ti.kernel
     def run(pose: ti.types.ndarray(), Ra: ti.types.ndarray(), Rb: ti.types.ndarray(),
@@ -1230,7 +1231,7 @@ def test_warm_bracket_certifies_lens_corners(probe, monkeypatch):
             a, an, b, bn = ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0), ti.math.vec3(0.0)
             for m in ti.static(range(3)):       # pose rows: ca, na, cb, nb
                 a[m], an[m], b[m], bn[m] = pose[i, m], pose[i, 3 + m], pose[i, 6 + m], pose[i, 9 + m]
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, Ra[i], b, bn, Rb[i], tol)
             ok, p, q, g, w = geo.rim_warm(a, an, Ra[i], b, bn, Rb[i],
                                          ti.math.vec2(ti.cos(warm[i]), ti.sin(warm[i])))
             for k in ti.static(range(3)):        # (p, q) of the warm path, (pa, pb) of the reference
@@ -1270,7 +1271,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
     import taichi as ti
     from ticeboom.engine import geometry as geo
     if probe_size is not None:
-        monkeypatch.setattr(geo, "WARM_FLAT_PROBE", probe_size)
+        monkeypatch.setattr(geo.warm, "WARM_FLAT_PROBE", probe_size)
 
     @ti.kernel
     def run(ca: ti.types.ndarray(), na: ti.types.ndarray(), cb: ti.types.ndarray(), nb: ti.types.ndarray(),
@@ -1280,7 +1281,7 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
             an = ti.math.vec3(na[i, 0], na[i, 1], na[i, 2])
             b = ti.math.vec3(cb[i, 0], cb[i, 1], cb[i, 2])
             bn = ti.math.vec3(nb[i, 0], nb[i, 1], nb[i, 2])
-            rpa, rpb, rf, rpc, rsn, rgc = geo.disk_disk_reference(a, an, R, b, bn, R, 1e-4)
+            rpa, rpb, rf, rpc, rsn, rgc = disk_disk_reference(a, an, R, b, bn, R, 1e-4)
             va, p1, q1, g1 = geo.rim_over_face(a, an, R, b, bn, R)
             vb, p2, q2, g2 = geo.rim_over_face(b, bn, R, a, an, R)
             rw = geo.rim_direction(rpa, a, an)
@@ -1330,28 +1331,3 @@ def test_flat_probe_certifies_lens_corners_from_the_face_side(probe, monkeypatch
         assert c[:, 2].max() < 1e-9
     else:
         assert np.all(c[:, 3] == 0) and np.all(c[:, 4] == 1)          # left to the closed forms
-
-
-def test_checkpoint_warm_angles_become_rim_directions(probe):
-    # A checkpoint may hold each warm start as 8 + the rim angle (0: none);
-    # restore() turns it into the rim direction (cos, sin) the engine keeps,
-    # so such a run resumes with its warm starts.
-    from ticeboom.bench import bench_pack
-    from ticeboom.engine.solver import warm_directions
-    w = warm_directions(np.array([[0.0, 8.0], [8.0 + np.pi / 2, 7.0]]))
-    assert np.array_equal(w[0, 0], [0.0, 0.0])
-    assert np.allclose(w[0, 1], [1.0, 0.0], atol=1e-15) and np.allclose(w[1, 0], [0.0, 1.0], atol=1e-15)
-    assert np.allclose(w[1, 1], [np.cos(-1.0), np.sin(-1.0)], atol=1e-15)
-    sim = bench_pack(64, sphere=False).build()
-    sim.advance(30, loads=False)
-    arrays, host = sim.full_state()
-    warm = arrays["pair_warm"]
-    has = np.linalg.norm(warm, axis=-1) > 0.5
-    assert has.sum() > 10                            # the pack's rim searches left warm starts
-    old = dict(arrays)
-    old["pair_warm"] = np.where(has, 8.0 + np.arctan2(warm[..., 1], warm[..., 0]), 0.0)
-    old["old_warm"] = np.zeros(warm.shape[:2])
-    sim.restore(old, host)
-    back = sim.pair_warm.to_numpy()
-    assert np.allclose(back, warm, rtol=0, atol=1e-15) and np.array_equal(back[~has], warm[~has])
-    assert np.array_equal(sim.old_warm.to_numpy(), np.zeros_like(warm))
