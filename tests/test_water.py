@@ -46,12 +46,15 @@ def test_floe_settles_at_the_draft_of_archimedes():
 
 
 def test_boom_log_floats_at_its_draft():
-    # A horizontal capsule (28 mm x 305 mm log, 550 kg/m^3) floats where
-    # 1000 V_sub = 550 V: centre at -1.0885 mm (capsule table, tests/test_buoyancy_tables.py).
+    # A horizontal capsule (28 mm x 305 mm log) floats where 1000 V_sub = rho V:
+    # centre at -1.0885 mm for 550 kg/m^3 (capsule table, tests/test_buoyancy_tables.py);
+    # the boom material of add_paper_materials is materials.BOOM_DENSITY.
     from ticeboom.buoyancy_tables import draft_capsule_horizontal
+    from ticeboom.materials import BOOM_DENSITY
     L, r = 0.1385, 0.014
-    zc = draft_capsule_horizontal(L, r, 550.0, 1000.0)
-    assert zc == pytest.approx(-1.0885e-3, abs=2e-6)
+    assert draft_capsule_horizontal(L, r, 550.0, 1000.0) == pytest.approx(-1.0885e-3, abs=2e-6)
+    zc = draft_capsule_horizontal(L, r, BOOM_DENSITY, 1000.0)
+    assert -2 * r < zc < -1.0885e-3
     sb = water_builder(cd=1.0)
     sb.add_segment((0.5, 0.5, zc + 3e-3), (0, 1, 0), L, r, "boom")
     sim = sb.build()
