@@ -629,8 +629,8 @@ def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
     # a table made after the scene file changed labels the run by what it
     # differs in from the file as it is now
     now = tmp_path / "crrel_smooth_q053.toml"
-    now.write_text(text.replace("density = 800.0", "density = 900.0"))
-    assert "density = 800.0" in text
+    assert "[boom]" not in text                       # the boom at its default density
+    now.write_text(text + "\n[boom]\ndensity = 900.0\n")
     assert physics_changes(tmp_path / "heavy", now) == f"friction.edge_rule={other_rule}"
     assert physics_changes(tmp_path / "same", now) == "boom.density=800"
     assert physics_changes(tmp_path / "same", tmp_path / "missing.toml") == ""

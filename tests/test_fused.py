@@ -12,8 +12,9 @@ from ticeboom.flume import build_flume
 from ticeboom.scenefile import case_from_dict
 
 
-def _run(fused: bool, steps: int, **numerics):
+def _run(fused: bool, steps: int, drag_point: str = "centre", **numerics):
     d = short_flume("rough")
+    d["water"]["drag_point"] = drag_point
     d["numerics"].update(numerics)
     sb, _ = build_flume(case_from_dict(d))
     sim = sb.build()
@@ -35,9 +36,15 @@ def _run(fused: bool, steps: int, **numerics):
 
 
 @pytest.mark.xdist_group("short_flumes")
-def test_fused_steps_give_the_run_of_one_launch_per_step():
-    one = _run(False, 1500)
-    many = _run(True, 1500)
+@pytest.mark.parametrize("drag_point", [
+    "centre",
+    pytest.param("underside", marks=pytest.mark.xfail(
+        strict=True, reason="known: the same trajectory and loads, but after 1,500 steps the host's "
+        "record (pair_force, pair_arm_a) of one touching pair is zero in the fused launch")),
+])
+def test_fused_steps_give_the_run_of_one_launch_per_step(drag_point):
+    one = _run(False, 1500, drag_point)
+    many = _run(True, 1500, drag_point)
     assert one[2]["rebuild_count"] > 5 and one[4] > 10          # lists rebuilt, floes in contact
     assert one[5] == 0 and many[5] < 1500 / 10                   # one launch per step / per 10 or more
     assert np.array_equal(one[0], many[0]) and np.abs(one[0]).max() > 0   # boom and wall loads, every step
