@@ -29,6 +29,13 @@ stops at any moment leaves a readable record up to its last write; the
 root attribute `complete` is 1 once the summary is in. A resumed run
 (--resume) continues the same file from its checkpoint.
 
+Reading: `open_run(path)` opens a run.h5 without HDF5's file lock;
+`run_h5_path` finds it in a run folder; `read_scene` gives the static data
+(Scene), `select_snapshots` the snapshot groups by label and time,
+`read_snapshot` one snapshot (Snapshot, with each body's contact load where
+the snapshot holds contacts), `read_series` the series. The renderer, the
+analyses and the tables read run.h5 through these.
+
 Reading a run that is still going: open the file with
 `open_run(path)` (h5py's `locking=False`), as every reader in ticeboom
 does. A program that holds it open with HDF5's default lock (h5py.File(path,
@@ -42,12 +49,13 @@ from __future__ import annotations
 import json
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from .errors import OutputError
+from .errors import OutputError, SceneError
 
 SERIES = {"time": "s", "phase": "-", "boom_force": "N", "wall_force": "N", "barrier_force": "N",
           "drag_force": "N", "floes_active": "-", "floes_passed": "-", "mean_speed": "m/s",
@@ -261,5 +269,136 @@ def read_series(path) -> dict[str, np.ndarray]:
 def snapshot_names(path) -> list[tuple[str, float, str]]:
     """(group name, time [s], label) of every snapshot, in order."""
     with open_run(path) as f:
-        return [(f"snapshots/{k}", float(f["snapshots"][k].attrs["time"]), str(f["snapshots"][k].attrs["label"]))
-                for k in sorted(f["snapshots"])]
+        return _snapshots(f)
+
+
+def _snapshots(f: h5py.File) -> list[tuple[str, float, str]]:
+    return [(f"snapshots/{k}", float(f["snapshots"][k].attrs["time"]), str(f["snapshots"][k].attrs["label"]))
+            for k in sorted(f["snapshots"])]
+
+
+# ----------------------------------------------------------------------------- reading a run
+
+@dataclass
+class Scene:
+    """Static data of a run (/scene). Lengths [m]."""
+    length: float
+    width: float
+    depth: float
+    boom_x: float
+    barrier_x: float
+    walls: str
+    body_kind: np.ndarray       # (n,) 0 floe disk, 1 log segment
+    R1: np.ndarray              # (n,) disk core radius / log core half-length
+    R2: np.ndarray              # (n,) disk half-thickness / log radius
+    floe_index: np.ndarray
+    boom_index: np.ndarray
+    plane_point: np.ndarray     # (p, 3)
+    plane_normal: np.ndarray    # (p, 3)
+    seg_a: np.ndarray           # (s, 3) static cylinder axis ends
+    seg_b: np.ndarray
+    seg_radius: np.ndarray      # (s,)
+    static_names: list[str]
+
+
+@dataclass
+class Snapshot:
+    """One /snapshots/NNNNN group. axis: rotated body +z (disk normal / log axis)."""
+    name: str                   # "snapshots/00030"
+    number: int                 # 30
+    time: float                 # [s]
+    phase: int
+    label: str
+    x: np.ndarray               # (n, 3) centres [m]
+    v: np.ndarray               # (n, 3) [m/s]
+    axis: np.ndarray            # (n, 3) unit vectors
+    active: np.ndarray          # (n,) bool
+    load: np.ndarray | None     # (n,) sum of contact force magnitudes [N]; None without contacts/
+
+
+def run_h5_path(run_dir_or_h5) -> Path:
+    """DIR/run.h5 or the given .h5 file; SceneError if it does not exist."""
+    p = Path(run_dir_or_h5)
+    h5 = p / "run.h5" if p.is_dir() else p
+    if not h5.is_file():
+        raise SceneError("run", str(run_dir_or_h5), "a run directory holding run.h5, or a run.h5 file")
+    return h5
+
+
+def _strings(a) -> list[str]:
+    return [s.decode() if isinstance(s, bytes) else str(s) for s in a]
+
+
+def read_scene(f: h5py.File) -> Scene:
+    g = f["scene"]
+    a = g.attrs
+    arr = lambda k, shape: g[k][()] if k in g else np.zeros(shape)  # noqa: E731
+    return Scene(length=float(a["length"]), width=float(a["width"]), depth=float(a["depth"]),
+                 boom_x=float(a.get("boom_x", a["length"])), barrier_x=float(a.get("barrier_x", 0.0)),
+                 walls=str(a.get("walls", "smooth")), body_kind=g["body_kind"][()].astype(int),
+                 R1=g["R1"][()].astype(float), R2=g["R2"][()].astype(float),
+                 floe_index=arr("floe_index", (0,)).astype(int), boom_index=arr("boom_index", (0,)).astype(int),
+                 plane_point=arr("plane_point", (0, 3)), plane_normal=arr("plane_normal", (0, 3)),
+                 seg_a=arr("seg_a", (0, 3)).reshape(-1, 3), seg_b=arr("seg_b", (0, 3)).reshape(-1, 3),
+                 seg_radius=arr("seg_radius", (0,)).reshape(-1),
+                 static_names=_strings(g["static_names"][()]) if "static_names" in g else [])
+
+
+def rotate_z(q: np.ndarray) -> np.ndarray:
+    """World direction of body +z for unit quaternions q (n, 4) = (w, x, y, z)."""
+    w, x, y, z = np.asarray(q, float).T
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+
+
+def contact_load(contacts: h5py.Group, n: int) -> np.ndarray:
+    """Per body: sum of |pair_force| over its body-body contacts (as i or j)
+    plus |static_force| over its wall/bed/cylinder contacts [N]."""
+    load = np.zeros(n)
+    mag = np.linalg.norm(contacts["pair_force"][()].reshape(-1, 3), axis=1)
+    np.add.at(load, contacts["pair_i"][()].astype(int), mag)
+    np.add.at(load, contacts["pair_j"][()].astype(int), mag)
+    if "static_body" in contacts and "static_force" in contacts:
+        np.add.at(load, contacts["static_body"][()].astype(int),
+                  np.linalg.norm(contacts["static_force"][()].reshape(-1, 3), axis=1))
+    return load
+
+
+def read_snapshot(f: h5py.File, name: str, with_load: bool = True) -> Snapshot:
+    g = f[name]
+    x = g["x"][()].astype(float)
+    load = contact_load(g["contacts"], len(x)) if with_load and "contacts" in g else None
+    return Snapshot(name=name, number=int(name.rsplit("/", 1)[-1]), time=float(g.attrs["time"]),
+                    phase=int(g.attrs.get("phase", 0)), label=str(g.attrs.get("label", "")),
+                    x=x, v=g["v"][()].astype(float), axis=rotate_z(g["q"][()]),
+                    active=g["active"][()].astype(bool), load=load)
+
+
+def select_snapshots(f: h5py.File, t_range=None, every: int = 1, labels=None) -> list[str]:
+    """Snapshot group names, in order, with label in labels, time in t_range
+    (t0, t1) [s] inclusive, then every `every`-th; SceneError when none is left."""
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise SceneError("every", every, "an integer >= 1")
+    snaps = _snapshots(f) if "snapshots" in f else []
+    if not snaps:
+        raise SceneError("snapshots", 0, "a run.h5 with at least one snapshot")
+    if labels is not None:
+        labels = {labels} if isinstance(labels, str) else set(labels)
+        snaps = [s for s in snaps if s[2] in labels]
+        if not snaps:
+            raise SceneError("labels", sorted(labels), f"labels present in the run: {_labels(f)}")
+    if t_range is not None:
+        try:
+            t0, t1 = (float(t) for t in t_range)
+        except (TypeError, ValueError):
+            raise SceneError("t_range", t_range, "a pair (t0, t1) of times [s]") from None
+        eps = 1e-9 * max(1.0, abs(t1))
+        chosen = [s for s in snaps if t0 - eps <= s[1] <= t1 + eps]
+        if not chosen:
+            raise SceneError("t_range", t_range,
+                             f"a range holding a snapshot: snapshots from t = {snaps[0][1]:g} s to {snaps[-1][1]:g} s")
+        snaps = chosen
+    return [s[0] for s in snaps[::every]]
+
+
+def _labels(f) -> list[str]:
+    return sorted({str(f["snapshots"][k].attrs["label"]) for k in f["snapshots"]})

@@ -5,13 +5,10 @@ Everything is SI: lengths [m], times [s], speeds [m/s], forces [N]. The
 channel frame is the run's: x downstream, y across in [0, width], z up,
 water surface z = 0, bed z = -depth.
 
-Bodies are drawn as their true shapes, one template mesh per body size
-placed at every body by glyphing (not one actor per body):
-
-    floe   dilated disk: a disk of radius R1 swept by a sphere of radius R2
-           (outer radius R1 + R2, thickness 2 R2), axis = body +z
-    log    capsule: a segment of half-length R1 along body +z swept by a
-           sphere of radius R2
+Bodies are drawn as their true shapes (floes dilated disks, logs capsules),
+one template mesh per body size placed at every body by glyphing; the
+meshes are built in ticeboom.render_meshes. run.h5 is read through
+ticeboom.output (read_scene, select_snapshots, read_snapshot).
 
 Views (`render_run(view=...)`):
 
@@ -38,19 +35,36 @@ is installed) unless VTK_DEFAULT_OPENGL_WINDOW is already set.
 """
 from __future__ import annotations
 
-import ctypes.util
-import os
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
-from functools import lru_cache
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from .errors import SceneError
-from .output import open_run
+from .output import (  # noqa: F401 - the reader's names, also reachable as render.*
+    Scene,
+    Snapshot,
+    contact_load,
+    open_run,
+    read_scene,
+    read_snapshot,
+    rotate_z,
+    run_h5_path,
+    select_snapshots,
+)
+from .render_meshes import (  # noqa: F401 - the meshes, also reachable as render.*
+    _cylinder_mesh,
+    _cylinders_in,
+    _pyvista,
+    _quad,
+    _wall_top,
+    capsule_template,
+    disk_template,
+    glyph_mesh,
+    walls_mesh,
+)
 
 VIEWS = ("fig3", "plan", "side")
 QUANTITIES = {            # color_by: (scalar bar title, colour map)
@@ -67,237 +81,6 @@ LOG = dict(color="#8b5a2b")
 FIG3_UPSTREAM, FIG3_DOWNSTREAM = 12.0, 1.0     # default fig3 / side x window around boom_x [m]
 FIG3_AZIMUTH, FIG3_ELEVATION = 35.0, 30.0      # fig3 camera: upstream of across-channel, above water [deg]
 MAX_SIZE = 8192                                # largest frame side [pixels]
-
-
-# ----------------------------------------------------------------------------- offscreen VTK
-
-def _choose_offscreen_backend() -> None:
-    """Pick a VTK render window that needs no X server (before any window exists)."""
-    if os.environ.get("VTK_DEFAULT_OPENGL_WINDOW") or os.environ.get("DISPLAY"):
-        return
-    if ctypes.util.find_library("EGL"):
-        os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
-    elif ctypes.util.find_library("OSMesa"):
-        os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkOSOpenGLRenderWindow"
-
-
-def _pyvista():
-    """pyvista, imported lazily (it is slow to import), set up for offscreen use."""
-    _choose_offscreen_backend()
-    import pyvista as pv
-    pv.OFF_SCREEN = True
-    return pv
-
-
-# ----------------------------------------------------------------------------- reading run.h5
-
-@dataclass
-class Scene:
-    """Static data of a run (/scene). Lengths [m]."""
-    length: float
-    width: float
-    depth: float
-    boom_x: float
-    barrier_x: float
-    walls: str
-    body_kind: np.ndarray       # (n,) 0 floe disk, 1 log segment
-    R1: np.ndarray              # (n,) disk core radius / log core half-length
-    R2: np.ndarray              # (n,) disk half-thickness / log radius
-    floe_index: np.ndarray
-    boom_index: np.ndarray
-    plane_point: np.ndarray     # (p, 3)
-    plane_normal: np.ndarray    # (p, 3)
-    seg_a: np.ndarray           # (s, 3) static cylinder axis ends
-    seg_b: np.ndarray
-    seg_radius: np.ndarray      # (s,)
-    static_names: list[str]
-
-
-@dataclass
-class Snapshot:
-    """One /snapshots/NNNNN group. axis: rotated body +z (disk normal / log axis)."""
-    name: str                   # "snapshots/00030"
-    number: int                 # 30
-    time: float                 # [s]
-    phase: int
-    label: str
-    x: np.ndarray               # (n, 3) centres [m]
-    v: np.ndarray               # (n, 3) [m/s]
-    axis: np.ndarray            # (n, 3) unit vectors
-    active: np.ndarray          # (n,) bool
-    load: np.ndarray | None     # (n,) sum of contact force magnitudes [N]; None without contacts/
-
-
-def run_h5_path(run_dir_or_h5) -> Path:
-    """DIR/run.h5 or the given .h5 file; SceneError if it does not exist."""
-    p = Path(run_dir_or_h5)
-    h5 = p / "run.h5" if p.is_dir() else p
-    if not h5.is_file():
-        raise SceneError("run", str(run_dir_or_h5), "a run directory holding run.h5, or a run.h5 file")
-    return h5
-
-
-def _strings(a) -> list[str]:
-    return [s.decode() if isinstance(s, bytes) else str(s) for s in a]
-
-
-def read_scene(f: h5py.File) -> Scene:
-    g = f["scene"]
-    a = g.attrs
-    arr = lambda k, shape: g[k][()] if k in g else np.zeros(shape)  # noqa: E731
-    return Scene(length=float(a["length"]), width=float(a["width"]), depth=float(a["depth"]),
-                 boom_x=float(a.get("boom_x", a["length"])), barrier_x=float(a.get("barrier_x", 0.0)),
-                 walls=str(a.get("walls", "smooth")), body_kind=g["body_kind"][()].astype(int),
-                 R1=g["R1"][()].astype(float), R2=g["R2"][()].astype(float),
-                 floe_index=arr("floe_index", (0,)).astype(int), boom_index=arr("boom_index", (0,)).astype(int),
-                 plane_point=arr("plane_point", (0, 3)), plane_normal=arr("plane_normal", (0, 3)),
-                 seg_a=arr("seg_a", (0, 3)).reshape(-1, 3), seg_b=arr("seg_b", (0, 3)).reshape(-1, 3),
-                 seg_radius=arr("seg_radius", (0,)).reshape(-1),
-                 static_names=_strings(g["static_names"][()]) if "static_names" in g else [])
-
-
-def rotate_z(q: np.ndarray) -> np.ndarray:
-    """World direction of body +z for unit quaternions q (n, 4) = (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, float).T
-    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
-
-
-def contact_load(contacts: h5py.Group, n: int) -> np.ndarray:
-    """Per body: sum of |pair_force| over its body-body contacts (as i or j)
-    plus |static_force| over its wall/bed/cylinder contacts [N]."""
-    load = np.zeros(n)
-    mag = np.linalg.norm(contacts["pair_force"][()].reshape(-1, 3), axis=1)
-    np.add.at(load, contacts["pair_i"][()].astype(int), mag)
-    np.add.at(load, contacts["pair_j"][()].astype(int), mag)
-    if "static_body" in contacts and "static_force" in contacts:
-        np.add.at(load, contacts["static_body"][()].astype(int),
-                  np.linalg.norm(contacts["static_force"][()].reshape(-1, 3), axis=1))
-    return load
-
-
-def read_snapshot(f: h5py.File, name: str, with_load: bool = True) -> Snapshot:
-    g = f[name]
-    x = g["x"][()].astype(float)
-    load = contact_load(g["contacts"], len(x)) if with_load and "contacts" in g else None
-    return Snapshot(name=name, number=int(name.rsplit("/", 1)[-1]), time=float(g.attrs["time"]),
-                    phase=int(g.attrs.get("phase", 0)), label=str(g.attrs.get("label", "")),
-                    x=x, v=g["v"][()].astype(float), axis=rotate_z(g["q"][()]),
-                    active=g["active"][()].astype(bool), load=load)
-
-
-def select_snapshots(f: h5py.File, t_range=None, every: int = 1, labels=None) -> list[str]:
-    """Snapshot group names, in order, with label in labels, time in t_range
-    (t0, t1) [s] inclusive, then every `every`-th; SceneError when none is left."""
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise SceneError("every", every, "an integer >= 1")
-    snaps = [(f"snapshots/{k}", float(f["snapshots"][k].attrs["time"]), str(f["snapshots"][k].attrs["label"]))
-             for k in sorted(f["snapshots"])] if "snapshots" in f else []
-    if not snaps:
-        raise SceneError("snapshots", 0, "a run.h5 with at least one snapshot")
-    if labels is not None:
-        labels = {labels} if isinstance(labels, str) else set(labels)
-        snaps = [s for s in snaps if s[2] in labels]
-        if not snaps:
-            raise SceneError("labels", sorted(labels), f"labels present in the run: {_labels(f)}")
-    if t_range is not None:
-        try:
-            t0, t1 = (float(t) for t in t_range)
-        except (TypeError, ValueError):
-            raise SceneError("t_range", t_range, "a pair (t0, t1) of times [s]") from None
-        eps = 1e-9 * max(1.0, abs(t1))
-        chosen = [s for s in snaps if t0 - eps <= s[1] <= t1 + eps]
-        if not chosen:
-            raise SceneError("t_range", t_range,
-                             f"a range holding a snapshot: snapshots from t = {snaps[0][1]:g} s to {snaps[-1][1]:g} s")
-        snaps = chosen
-    return [s[0] for s in snaps[::every]]
-
-
-def _labels(f) -> list[str]:
-    return sorted({str(f["snapshots"][k].attrs["label"]) for k in f["snapshots"]})
-
-
-# ----------------------------------------------------------------------------- template meshes
-
-def _revolve(r: np.ndarray, z: np.ndarray, n_theta: int):
-    """Closed surface of revolution about z of the profile (r, z) [m], which runs
-    from a pole (r = 0) to a pole; returned with its axis along +x, because
-    vtkGlyph3D turns a glyph's x axis onto the orientation vector."""
-    pv = _pyvista()
-    inner = np.arange(1, len(r) - 1)
-    th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)
-    ring = np.stack([np.outer(r[inner], np.cos(th)), np.outer(r[inner], np.sin(th)),
-                     np.repeat(z[inner, None], n_theta, axis=1)], axis=-1).reshape(-1, 3)
-    pts = np.vstack([[0.0, 0.0, z[0]], ring, [0.0, 0.0, z[-1]]])
-    nr, last = len(inner), 1 + len(inner) * n_theta
-    k = np.arange(n_theta)
-    k1 = (k + 1) % n_theta
-    tris = [np.stack([np.zeros(n_theta, int), 1 + k1, 1 + k], axis=1)]
-    for i in range(nr - 1):
-        a, b = 1 + i * n_theta, 1 + (i + 1) * n_theta
-        tris += [np.stack([a + k, a + k1, b + k1], axis=1), np.stack([a + k, b + k1, b + k], axis=1)]
-    a = 1 + (nr - 1) * n_theta
-    tris.append(np.stack([a + k, a + k1, np.full(n_theta, last)], axis=1))
-    tris = np.vstack(tris)
-    faces = np.hstack([np.full((len(tris), 1), 3), tris]).ravel()
-    mesh = pv.PolyData(pts, faces).rotate_y(90.0)       # axis z -> x
-    return mesh.compute_normals(auto_orient_normals=True, split_vertices=False)
-
-
-def _arc(cx, cz, radius, a0, a1, n):
-    a = np.linspace(a0, a1, n)
-    return cx + radius * np.cos(a), cz + radius * np.sin(a)
-
-
-@lru_cache(maxsize=64)
-def disk_template(R1: float, R2: float, n_theta: int = 16, n_arc: int = 5):
-    """Dilated disk, axis along +x (see _revolve): flat faces of radius R1 at
-    +-R2 and a half-torus rim of tube radius R2 [m]. R1 = 0 gives a sphere."""
-    ar, az = _arc(R1, 0.0, R2, np.pi / 2, -np.pi / 2, n_arc)
-    if R1 > 0:
-        r = np.concatenate([[0.0], ar, [0.0]])
-        z = np.concatenate([[R2], az, [-R2]])
-    else:
-        r, z = ar, az
-    return _revolve(r, z, n_theta)
-
-
-@lru_cache(maxsize=64)
-def capsule_template(R1: float, R2: float, n_theta: int = 12, n_arc: int = 4):
-    """Capsule along +x: a segment of half-length R1 swept by a sphere of radius R2 [m]."""
-    r1, z1 = _arc(0.0, R1, R2, np.pi / 2, 0.0, n_arc)
-    r2, z2 = _arc(0.0, -R1, R2, 0.0, -np.pi / 2, n_arc)
-    return _revolve(np.concatenate([r1, r2]), np.concatenate([z1, z2]), n_theta)
-
-
-def _size_groups(R1: np.ndarray, R2: np.ndarray, rel: float = 0.01):
-    """Bodies grouped by size (R1, R2 equal within `rel`): [((R1, R2), indices)].
-    One template per group; the group's median size is used."""
-    key = np.stack([np.round(np.log(np.maximum(R, 1e-9)) / np.log1p(rel)) for R in (R1, R2)], axis=1)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    out = []
-    for g in range(inv.max() + 1 if len(inv) else 0):
-        idx = np.nonzero(inv == g)[0]
-        out.append(((float(np.median(R1[idx])), float(np.median(R2[idx]))), idx))
-    return out
-
-
-def glyph_mesh(centres, axes, R1, R2, template, point_data: dict | None = None):
-    """One PolyData of all bodies: template(R1, R2) placed at each centre [m]
-    with its axis along axes (n, 3). point_data arrays (n,) are carried to
-    every glyph vertex (for colouring). None when there are no bodies."""
-    pv = _pyvista()
-    parts = []
-    for (r1, r2), idx in _size_groups(np.asarray(R1, float), np.asarray(R2, float)):
-        pts = pv.PolyData(np.asarray(centres, float)[idx])
-        pts["axis"] = np.asarray(axes, float)[idx]
-        for k, val in (point_data or {}).items():
-            pts[k] = np.asarray(val)[idx]
-        parts.append(pts.glyph(orient="axis", scale=False, geom=template(r1, r2)))
-    if not parts:
-        return None
-    return parts[0].append_polydata(*parts[1:]) if len(parts) > 1 else parts[0]
 
 
 # ----------------------------------------------------------------------------- cameras
@@ -409,44 +192,6 @@ def _cut_side(camera: Camera, scene: Scene) -> str | None:
 
 
 # ----------------------------------------------------------------------------- static scene
-
-def _quad(p0, du, dv):
-    pv = _pyvista()
-    p0, du, dv = (np.asarray(a, float) for a in (p0, du, dv))
-    return pv.PolyData(np.array([p0, p0 + du, p0 + du + dv, p0 + dv]), np.array([4, 0, 1, 2, 3]))
-
-
-def _cylinders_in(scene: Scene, x_window, cut: str | None):
-    """Indices of static cylinders inside x_window, leaving out the cut side."""
-    if not len(scene.seg_radius):
-        return np.zeros(0, int)
-    mid = 0.5 * (scene.seg_a + scene.seg_b)
-    keep = (mid[:, 0] >= x_window[0] - scene.seg_radius) & (mid[:, 0] <= x_window[1] + scene.seg_radius)
-    if cut == "low":
-        keep &= mid[:, 1] > 0.5 * scene.width
-    elif cut == "high":
-        keep &= mid[:, 1] < 0.5 * scene.width
-    return np.nonzero(keep)[0]
-
-
-def _cylinder_mesh(scene: Scene, idx):
-    pv = _pyvista()
-    parts = []
-    for r in np.unique(np.round(scene.seg_radius[idx], 9)):
-        sel = idx[np.isclose(scene.seg_radius[idx], r)]
-        pts = np.empty((2 * len(sel), 3))
-        pts[0::2], pts[1::2] = scene.seg_a[sel], scene.seg_b[sel]
-        lines = np.hstack([np.full((len(sel), 1), 2), np.arange(2 * len(sel)).reshape(-1, 2)]).ravel()
-        parts.append(pv.PolyData(pts, lines=lines).tube(radius=float(r), n_sides=16, capping=True))
-    return parts[0].append_polydata(*parts[1:]) if len(parts) > 1 else parts[0] if parts else None
-
-
-def _wall_top(scene: Scene) -> float:
-    top = 0.3 * scene.depth
-    if len(scene.seg_b):
-        top = max(top, float(np.max(np.maximum(scene.seg_a[:, 2], scene.seg_b[:, 2]))))
-    return top
-
 
 def add_static(plotter, scene: Scene, camera: Camera, show_bed: bool = True) -> None:
     """Water surface, bed, the wall(s) not cut away and the roughness cylinders, within x_window."""
@@ -656,42 +401,6 @@ def _points(pv, x, arrays: dict):
     mesh = pv.PolyData(np.asarray(x, float).reshape(-1, 3))
     for k, v in arrays.items():
         mesh.point_data[k] = np.asarray(v)
-    return mesh
-
-
-def _plane_quad(point, normal, scene: Scene, top: float):
-    """The plane (point, normal) clipped to the channel box [0, length] x
-    [0, width] x [-depth, top] [m], as 4 corners (n dominant-axis planes)."""
-    n = np.asarray(normal, float)
-    ax = int(np.argmax(np.abs(n)))
-    lo = np.array([0.0, 0.0, -scene.depth])
-    hi = np.array([scene.length, scene.width, top])
-    u, w = [a for a in range(3) if a != ax]
-    corners = []
-    for cu, cw in ((lo[u], lo[w]), (hi[u], lo[w]), (hi[u], hi[w]), (lo[u], hi[w])):
-        p = np.zeros(3)
-        p[u], p[w] = cu, cw
-        p[ax] = point[ax] - (n[u] * (cu - point[u]) + n[w] * (cw - point[w])) / n[ax]
-        corners.append(p)
-    return np.array(corners)
-
-
-def walls_mesh(scene: Scene):
-    """Static geometry: cylinders as line segments (cell data radius [m]) and the
-    planes (walls, bed, inlet, barrier) as quads; cell data static_id indexes
-    static_names, kind is 0 for a cylinder, 1 for a plane."""
-    pv = _pyvista()
-    ns, npl = len(scene.seg_radius), len(scene.plane_point)
-    top = _wall_top(scene)
-    quads = [_plane_quad(p, n, scene, top) for p, n in zip(scene.plane_point, scene.plane_normal)]
-    pts = np.vstack([scene.seg_a, scene.seg_b, *quads]) if ns or npl else np.zeros((0, 3))
-    lines = np.hstack([np.full((ns, 1), 2), np.stack([np.arange(ns), ns + np.arange(ns)], axis=1)]).ravel()
-    faces = np.hstack([np.full((npl, 1), 4), 2 * ns + np.arange(4 * npl).reshape(-1, 4)]).ravel()
-    mesh = pv.PolyData(pts, faces=faces if npl else None, lines=lines if ns else None)
-    # VTK cell order: lines before polygons
-    mesh.cell_data["radius"] = np.concatenate([scene.seg_radius, np.zeros(npl)])
-    mesh.cell_data["static_id"] = np.concatenate([npl + np.arange(ns), np.arange(npl)]).astype(np.int32)
-    mesh.cell_data["kind"] = np.concatenate([np.zeros(ns), np.ones(npl)]).astype(np.int32)
     return mesh
 
 
