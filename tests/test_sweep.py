@@ -7,6 +7,7 @@ The cluster checks are one test (one cluster, four tiny runs, each a few
 seconds): pytest-xdist may send the tests of a module to different
 processes, and a second cluster would double the cost."""
 import csv
+import functools
 import json
 import math
 import os
@@ -22,7 +23,6 @@ from physics_helpers import tiny_flume_toml
 from ticeboom.cli import main
 from ticeboom.errors import SceneError
 from ticeboom.sweep import (
-    TEST_KILL_MARKER,
     cluster_client,
     collect,
     execute,
@@ -35,6 +35,53 @@ from ticeboom.sweep import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
+TEST_KILL_MARKER = ".ticeboom-test-kill-worker"
+
+
+def _kill_worker_hook():
+    """A before_run for the sweep runner (ticeboom.cluster.execute): a file
+    named TEST_KILL_MARKER in a run folder makes the next attempt of that
+    run, inside a Dask worker only, call os._exit(1) before anything else
+    (the file holds how many attempts to kill, default 1, and is counted
+    down; "checkpoint": the worker dies once the run has written its first
+    checkpoint, so the retry resumes from it). Made inside this function, so
+    that it travels to the workers by value."""
+    marker = TEST_KILL_MARKER
+
+    def kill(out):
+        import os
+        import threading
+        import time
+        from pathlib import Path
+        try:
+            from distributed import get_worker
+            get_worker()
+        except (ImportError, ValueError):
+            return                                  # not in a Dask worker
+        out = Path(out)
+        m = out / marker
+        if not m.is_file():
+            return
+        try:
+            n = int(m.read_text().strip() or "1")
+        except ValueError:
+            n = 1 if m.read_text().strip() != "checkpoint" else 0
+        text = m.read_text().strip()
+        if text == "checkpoint":            # die in the middle of the run, once its first checkpoint is written
+            m.unlink()
+
+            def watch():
+                while not (out / "checkpoint.h5").exists():
+                    time.sleep(0.01)
+                os._exit(1)
+            threading.Thread(target=watch, daemon=True).start()
+            return
+        if n <= 1:
+            m.unlink()
+        else:
+            m.write_text(str(n - 1))
+        os._exit(1)
+    return kill
 
 # the tiny flume with rough walls, ~40 floes; 1.4 s of simulated time at dt = 2 ms
 TINY = tiny_flume_toml(**{"seed": 1, "channel.walls": "rough", "run.phase1_max": 0.6, "run.phase2_max": 0.6,
@@ -86,13 +133,14 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     out = tmp_path / "out"
     ids = [t.run_id for t in sw.tasks(out)]
     assert ids == ["water.vw2=0.12_seed=1", "water.vw2=0.15_seed=1"]
-    killed = out / "water.vw2=0.15_seed=1"          # its first attempt kills its worker mid-run (test-only hook)
+    killed = out / "water.vw2=0.15_seed=1"          # its first attempt kills its worker mid-run (_kill_worker_hook)
     killed.mkdir(parents=True)
     (killed / TEST_KILL_MARKER).write_text("checkpoint")
     with cluster_client(workers=2, threads=1, quiet=True) as client:
         assert len(client.scheduler_info()["workers"]) == 2
         prepare_workers(client, "cpu", 1)
-        rows = run_sweep(sw, out, client=client, retries=2, progress=False)
+        kill = _kill_worker_hook()
+        rows = run_sweep(sw, out, client=client, retries=2, progress=False, before_run=kill)
         # every combination ran; the killed worker's run was retried and finished
         assert [r["run_id"] for r in rows] == ids
         assert [(r["water.vw2"], r["seed"]) for r in rows] == [(0.12, 1), (0.15, 1)]
@@ -126,7 +174,8 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
         (out2 / ids[1]).mkdir()
         for f in ("summary.json", "run.h5"):                    # the other run: finished (copied)
             (out2 / ids[1] / f).write_bytes((out / ids[1] / f).read_bytes())
-        # the CLI, on an existing scheduler (this one)
+        # the CLI, on an existing scheduler (this one), with the same hook
+        monkeypatch.setattr(ticeboom.sweep, "run_sweep", functools.partial(ticeboom.sweep.run_sweep, before_run=kill))
         assert main(["sweep", str(tmp_path / "sw.toml"), "--out", str(out2), "--scheduler", client.scheduler.address,
                      "--retries", "1", "--quiet"]) == 1            # 1: a run did not finish
         with open(out2 / "sweep.csv") as f:

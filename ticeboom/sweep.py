@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask: `ticeboom sweep SWEEP --out DIR` (issue 9).
+"""Parameter sweeps on Dask: `ticeboom sweep SWEEP --out DIR`.
 
 A sweep file is TOML: a base scene plus the values to vary; every
 combination (the Cartesian product, seeds as replicates) is one run.
@@ -29,78 +29,47 @@ the varied values, a status (done / retried n / failed: message / not run),
 the attempts made by this invocation and the summary numbers; `--plot
 OUTPUT:PARAM` draws DIR/plot_<OUTPUT>_vs_<PARAM>.png.
 
-Execution (`execute`, shared with `ticeboom table4`): every unfinished run
-is submitted to a Dask cluster, by default a `distributed.LocalCluster` of
-worker processes (one Dask thread each; workers x Taichi threads <= the
-cores), or an existing scheduler (`--scheduler tcp://host:8786`; the run
-folders must then be on a file system that the workers share). Each worker
-process initialises Taichi once (`ticeboom.init` with the sweep's arch and
-threads; a worker keeps that setting, and `TICEBOOM_THREADS` in a worker's
-environment overrides the thread count). Results do not depend on the
-thread count or on which worker ran a case (the engine is deterministic).
-
-Fault tolerance: a finished run (summary.json complete) is skipped on a
-rerun; a run that raised (other than a ticeboom error, which would repeat
-identically) or whose worker died (os._exit, SIGKILL, out of memory) is
-submitted again, up to `retries` more times, and resumes from its
-checkpoint when `run_scene_file` supports `resume` (otherwise its partial
-outputs are removed and it starts over). Every attempt appends a line to
-DIR/<run_id>/sweep_attempts.txt, so the table's status says how many
-retries a run needed; a run that never finished is listed as failed with
-the last error, never left out.
-
-Test-only hook: a file named `.ticeboom-test-kill-worker` in a run folder
-makes the next attempt of that run, inside a Dask worker only, call
-os._exit(1) before anything else (the file holds how many attempts to kill,
-default 1, and is counted down; "checkpoint": the worker dies once the
-run has written its first checkpoint, so the retry resumes from it). tests/test_sweep.py uses it to kill a
-worker; nothing else creates that file.
+The runs go through ticeboom.cluster (`execute`, shared with `ticeboom
+table4`): a Dask cluster of worker processes or an existing scheduler; a
+finished run is skipped on a rerun, a crashed run or a dead worker's run is
+retried and resumes from its checkpoint (that module's docstring). The
+runner's entry points (Task, execute, cluster_client, prepare_workers,
+check_records, summary_complete, CASE_RECORD) are also importable from here.
 """
 from __future__ import annotations
 
 import csv
-import inspect
 import itertools
 import json
 import math
-import os
 import re
-import shutil
-import socket
 import sys
-import threading
-import time
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import tomllib
 
-from .errors import SceneError, TiceboomError
+from .cluster import (  # noqa: F401 - CASE_RECORD and the runner also reachable as sweep.*
+    CASE_RECORD,
+    Outcome,
+    Task,
+    attempts_of,
+    check_records,
+    cluster_client,
+    execute,
+    prepare_workers,
+    summary_complete,
+)
+from .errors import SceneError
 
-ATTEMPTS = "sweep_attempts.txt"
-CASE_RECORD = "sweep_case.json"          # the case a run folder was made for (checked on reruns)
-TEST_KILL_MARKER = ".ticeboom-test-kill-worker"
 SWEEP_KEYS = ("scene", "name", "description", "seeds", "set", "parameters")
 RANGE_KEYS = {"start", "stop", "num", "step"}
 # summary keys shown in sweep.md (sweep.csv has every summary key)
 MD_COLUMNS = ["boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
               "stop_reason", "wall_time_s"]
-PARTIAL_OUTPUTS = ("run.h5", "summary.json", "summary.json.tmp", "forces.png", "checkpoint.h5",
-                   "checkpoint.h5.tmp")
 
 
 # ------------------------------------------------------------------ sweep files
-@dataclass(frozen=True)
-class Task:
-    """One run: a scene file, its overrides and its output folder."""
-    run_id: str
-    scene: str
-    out: str
-    overrides: dict
-    values: dict = field(default_factory=dict)     # the varied values (sweep columns)
-
-
 @dataclass
 class Sweep:
     path: Path
@@ -295,279 +264,6 @@ def run_id_of(values: dict) -> str:
     return s
 
 
-# ------------------------------------------------------------------ one run, in a worker
-class SweepTaskError(Exception):
-    """A ticeboom error raised in a worker, carried back as text (picklable;
-    such errors repeat identically and are not retried)."""
-
-
-def summary_complete(out) -> dict | None:
-    """The summary of a finished run, or None (absent, partial, interrupted)."""
-    try:
-        s = json.loads((Path(out) / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(s, dict) or "boom_force_N" not in s or "stop_reason" not in s:
-        return None
-    if "complete" in s:
-        return s if s["complete"] else None
-    r = str(s["stop_reason"])
-    return None if r.startswith("interrupted") or r == "error" else s
-
-
-def attempts_of(out) -> int:
-    try:
-        return len((Path(out) / ATTEMPTS).read_text().splitlines())
-    except OSError:
-        return 0
-
-
-def _in_dask_worker() -> bool:
-    try:
-        from distributed import get_worker
-        get_worker()
-        return True
-    except (ImportError, ValueError):
-        return False
-
-
-def _test_hook(out: Path):
-    """Test-only (see the module docstring): kill this worker process."""
-    m = out / TEST_KILL_MARKER
-    if m.is_file() and _in_dask_worker():
-        try:
-            n = int(m.read_text().strip() or "1")
-        except ValueError:
-            n = 1 if m.read_text().strip() != "checkpoint" else 0
-        text = m.read_text().strip()
-        if text == "checkpoint":            # die in the middle of the run, once its first checkpoint is written
-            m.unlink()
-
-            def watch():
-                while not (out / "checkpoint.h5").exists():
-                    time.sleep(0.01)
-                os._exit(1)
-            threading.Thread(target=watch, daemon=True).start()
-            return
-        if n <= 1:
-            m.unlink()
-        else:
-            m.write_text(str(n - 1))
-        os._exit(1)
-
-
-def init_worker(arch: str = "cpu", threads: int = 1) -> str:
-    """Initialise Taichi in this process (once; later calls keep the first setting)."""
-    from . import init
-    env = os.environ.get("TICEBOOM_THREADS")
-    try:
-        return init(arch, threads=int(env) if env else (threads or None))
-    except TiceboomError as e:
-        raise SweepTaskError(f"{type(e).__name__}: {e}") from None
-
-
-def run_task(scene: str, out: str, overrides: dict, arch: str = "cpu", threads: int = 1) -> dict:
-    """Run one case into `out` (the function the workers execute)."""
-    out = Path(out)
-    done = summary_complete(out)
-    if done is not None:                # finished already (e.g. recomputed after its worker died): no new attempt
-        return done
-    out.mkdir(parents=True, exist_ok=True)
-    resumed = " (resumed from its checkpoint)" if (out / "checkpoint.h5").is_file() else ""
-    with open(out / ATTEMPTS, "a") as f:
-        f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {socket.gethostname()} pid {os.getpid()}{resumed}\n")
-    _test_hook(out)
-    init_worker(arch, threads)
-    from .run import run_scene_file
-    kw = dict(progress=False, render_final=False)
-    if "resume" in inspect.signature(run_scene_file).parameters:
-        kw["resume"] = True                       # continue from a checkpoint, or start fresh
-    else:
-        for n in PARTIAL_OUTPUTS:
-            (out / n).unlink(missing_ok=True)
-        shutil.rmtree(out / "frames", ignore_errors=True)
-    try:
-        return run_scene_file(scene, out, overrides, **kw)
-    except TiceboomError as e:
-        raise SweepTaskError(f"{type(e).__name__}: {e}") from None
-
-
-# ------------------------------------------------------------------ the cluster
-def default_workers(threads: int, arch: str = "cpu", n_tasks: int | None = None) -> int:
-    """Worker processes so that workers x Taichi threads <= the cores (one for a GPU)."""
-    n = max(1, (os.cpu_count() or 1) // max(1, threads)) if arch == "cpu" else 1
-    return max(1, min(n, n_tasks)) if n_tasks else n
-
-
-@contextmanager
-def cluster_client(scheduler: str | None = None, workers: int | None = None, threads: int = 1,
-                   arch: str = "cpu", n_tasks: int | None = None, quiet: bool = False):
-    """A distributed.Client: on `scheduler`, or on a new LocalCluster of
-    worker processes (one Dask thread each)."""
-    import logging
-
-    import dask
-    from distributed import Client, LocalCluster
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    cpu = os.cpu_count() or 1
-    if workers is None:
-        workers = default_workers(threads, arch, n_tasks)
-    elif workers < 1:
-        raise SceneError("--workers", workers, ">= 1")
-    elif arch == "cpu" and workers * threads > cpu and not quiet:
-        sys.stderr.write(f"ticeboom: warning: {workers} workers x {threads} threads > {cpu} cores\n")
-    # a dead worker's task fails at once (our loop retries it and counts the attempt);
-    # one task at a time per worker, so a dying worker takes only its own run with it
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                          "distributed.scheduler.worker-saturation": 1.0}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.CRITICAL)
-        client = Client(cluster)
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
-
-
-def prepare_workers(client, arch: str, threads: int):
-    """Initialise Taichi on every worker now (and check the backend there):
-    a missing backend is a SceneError before any run starts."""
-    from distributed import wait
-    workers = list(client.scheduler_info()["workers"])
-    futs = [client.submit(init_worker, arch, threads, workers=[w], allow_other_workers=False, pure=False,
-                          key=f"ticeboom-init-{i}-{time.time_ns()}") for i, w in enumerate(workers)]
-    wait(futs)
-    for f in futs:
-        if f.status == "error":
-            e = f.exception()
-            raise SceneError("arch", arch, f"a working backend on every worker ({e})")
-
-
-# ------------------------------------------------------------------ the loop
-@dataclass
-class Outcome:
-    status: str                     # done | retried n | failed: message | not run
-    attempts: int = 0               # attempts made by this invocation
-    skipped: bool = False           # finished before this invocation
-    summary: dict | None = None
-
-
-def case_record(t: Task) -> dict:
-    from .scenefile import case_to_dict, load_case
-    return json.loads(json.dumps({"scene": t.scene, "case": case_to_dict(load_case(t.scene, t.overrides))}))
-
-
-def _first_diff(a, b, key=""):
-    """The first (key, a, b) that differs; keys only one side has (a newer
-    ticeboom's new scene keys) are not compared."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in [k for k in a if k in b]:
-            d = _first_diff(a[k], b[k], f"{key}.{k}" if key else k)
-            if d:
-                return d
-        return None
-    return None if a == b else (key, a, b)
-
-
-def check_records(tasks: list[Task]) -> dict[str, dict]:
-    """A run folder made for another case (an edited sweep or scene, other
-    --set values) is refused, never skipped or resumed as if it matched.
-    Returns the record of each task."""
-    recs = {}
-    for t in tasks:
-        rec = recs[t.run_id] = case_record(t)
-        try:
-            old = json.loads((Path(t.out) / CASE_RECORD).read_text())
-        except (OSError, ValueError):
-            continue                                   # a new folder, or one from before records
-        d = _first_diff(old.get("case", {}), rec["case"])
-        if d:
-            raise SceneError("--out", t.out, f"a run folder for this run's case: it was made with {d[0]} = {d[1]!r}, "
-                             f"this sweep has {d[2]!r} (use another --out, or remove the folder)")
-    return recs
-
-
-def execute(tasks: list[Task], client, retries: int = 2, arch: str = "cpu", threads: int = 1,
-            progress: bool = True, log=sys.stderr) -> dict[str, Outcome]:
-    """Run the unfinished tasks on the client's workers; retry crashes and
-    dead workers up to `retries` times. Returns an Outcome per run_id."""
-    from distributed import as_completed
-    if retries < 0:
-        raise SceneError("--retries", retries, ">= 0")
-    outcome: dict[str, Outcome] = {}
-    todo = []
-    recs = check_records(tasks)
-    for t in tasks:
-        s = summary_complete(t.out)
-        if s is not None:
-            n = attempts_of(t.out)
-            outcome[t.run_id] = Outcome("done" if n <= 1 else f"retried {n - 1}", 0, True, s)
-        else:
-            todo.append(t)
-    if progress and outcome:
-        log.write(f"sweep: {len(outcome)} of {len(tasks)} runs finished before, skipped\n")
-    if not todo:
-        return outcome
-    for t in todo:
-        Path(t.out).mkdir(parents=True, exist_ok=True)
-        (Path(t.out) / CASE_RECORD).write_text(json.dumps(recs[t.run_id], indent=1))
-    before = {t.run_id: attempts_of(t.out) for t in todo}
-    futures = {}
-    ac = as_completed()
-    stamp = time.time_ns()
-
-    def submit(t: Task, n: int):
-        f = client.submit(run_task, t.scene, t.out, t.overrides, arch, threads, pure=False,
-                          key=f"ticeboom-run-{t.run_id}-{n}-{stamp}")
-        futures[f] = (t, n)
-        ac.add(f)
-
-    for t in todo:
-        submit(t, 0)
-    done = 0
-    t0 = time.perf_counter()
-    try:
-        for f in ac:
-            t, n = futures.pop(f)
-            made = attempts_of(t.out) - before[t.run_id]
-            if f.status == "finished":
-                summary = f.result()
-                outcome[t.run_id] = Outcome("done" if made <= 1 else f"retried {made - 1}", made, False, summary)
-                done += 1
-                if progress:
-                    log.write(f"sweep: [{done}/{len(todo)}] {t.run_id}: {summary.get('stop_reason', '')} "
-                              f"({time.perf_counter() - t0:.0f} s)\n")
-            else:
-                e = f.exception()
-                msg = f"{type(e).__name__}: {e}".replace("\n", " ")
-                if type(e).__name__ == "KilledWorker":
-                    msg = "KilledWorker: the worker process died while running it"
-                repeatable = isinstance(e, SweepTaskError)
-                # a submission can fail without an attempt (its worker died before starting it)
-                if not repeatable and made <= retries and n < 2 * (retries + 1):
-                    if progress:
-                        log.write(f"sweep: {t.run_id}: {msg}; retrying\n")
-                    submit(t, n + 1)
-                else:
-                    outcome[t.run_id] = Outcome(f"failed: {str(e) if repeatable else msg}", made, False, None)
-                    done += 1
-                    if progress:
-                        log.write(f"sweep: [{done}/{len(todo)}] {t.run_id}: FAILED {msg}\n")
-            f.release()
-    except KeyboardInterrupt:
-        for f in list(futures):
-            f.cancel()
-        raise
-    return outcome
-
-
 # ------------------------------------------------------------------ tables and plots
 def collect(sweep: Sweep, out, outcome: dict[str, Outcome] | None = None) -> list[dict]:
     """One row per combination: run_id, varied values, status, attempts, summary."""
@@ -665,20 +361,21 @@ def plot(rows: list[dict], output: str, param: str, path) -> Path:
 # ------------------------------------------------------------------ command line
 def run_sweep(sweep: Sweep, out, client=None, scheduler: str | None = None, workers: int | None = None,
               threads: int = 1, retries: int = 2, arch: str = "cpu", collect_only: bool = False,
-              progress: bool = True) -> list[dict]:
-    """Run (unless collect_only) every combination and return the table rows."""
+              progress: bool = True, before_run=None) -> list[dict]:
+    """Run (unless collect_only) every combination and return the table rows.
+    before_run: passed to execute (ticeboom.cluster)."""
     tasks = sweep.tasks(out)
     outcome = None
     if not collect_only:
         check_records(tasks)                    # before a cluster starts
     if not collect_only and any(summary_complete(t.out) is None for t in tasks):
         if client is not None:
-            outcome = execute(tasks, client, retries, arch, threads, progress)
+            outcome = execute(tasks, client, retries, arch, threads, progress, before_run=before_run)
         else:
             n_todo = sum(summary_complete(t.out) is None for t in tasks)
             with cluster_client(scheduler, workers, threads, arch, n_todo, quiet=not progress) as c:
                 prepare_workers(c, arch, threads)
-                outcome = execute(tasks, c, retries, arch, threads, progress)
+                outcome = execute(tasks, c, retries, arch, threads, progress, before_run=before_run)
     elif not collect_only:
         outcome = execute(tasks, None, retries, arch, threads, progress)     # all finished: all skipped
     return collect(sweep, out, outcome)
