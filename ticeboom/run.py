@@ -9,7 +9,7 @@ seconds; each interval advances the engine, then
     record    a series row; a snapshot every `output.snapshot_interval`
     decide    phase change or stop (rules below)
 
-Stopping rules (SPEC "The CRREL flume scene"):
+Stopping rules (docs/physics.md, "The CRREL flume scene"):
 
 * Phase 1 ends when the feed has stopped (the cover reached
   `channel.cover_upstream` upstream of the boom) and the ice is at rest (mean
@@ -30,7 +30,13 @@ Stopping rules (SPEC "The CRREL flume scene"):
   "unstable: ...").
 
 Equilibrium forces in the summary are means over the last `run.average`
-s of the run.
+s of the run (ticeboom.summary).
+
+Pair slots: a run whose bodies need more pair slots than
+`numerics.max_neighbours` stops with ContactOverflowError; run_case then
+continues it from its last checkpoint with more slots (grown_slots), up to
+GROW_TIMES times and MAX_SLOTS slots, which gives the run that many slots
+give from the start.
 
 Restart: every `output.checkpoint_interval` s of simulated time, and when
 the run is stopped by Ctrl-C or SIGTERM, the full state goes to
@@ -60,6 +66,7 @@ from .flume import build_flume, wall_margin
 from .measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
 from .scenefile import Case, case_to_dict, load_case
+from .summary import run_summary
 
 
 @dataclass
@@ -89,7 +96,7 @@ class RunState:
     next_snapshot: float = 0.0
     next_checkpoint: float = 0.0
     last_feed: float = -1e9
-    wall_before: float = 0.0               # wall time of earlier sessions of a resumed run [s]
+    wall_before: float = 0.0               # wall time up to the last checkpoint, resumes included [s]
     passed_under: int = 0                  # floes whose centre crossed the boom line below the logs' axis
     passed_over: int = 0                   # ... at or above it
     boom_side: np.ndarray | None = None    # per body at the last row: -1 upstream, +1 downstream, 0 inactive
@@ -488,33 +495,9 @@ class FlumeRun:
         ext = cover_extent(s["x"][act], lay.R1 + lay.R2, c.channel.width)
         H2, probes = self.probe(s["x"][act], s["normal"][act], ext)
         self.writer.add_snapshot(sim.time, st.phase, "end of run", s, sim.contacts(), probes)
-        rows = st.rows
-        t = np.array([r["time"] for r in rows])
-        last = t >= t[-1] - c.run.average + 1e-9
-        mean = lambda k: float(np.mean([r.get(k, np.nan) for r, keep in zip(rows, last) if keep]))  # noqa: E731
-        boom, wall, drag = mean("boom_force"), mean("wall_force"), mean("drag_force")
-        barrier, other = mean("barrier_force"), mean("other_force")
         e = sim.energy()
-        held = st.phase == 2 and st.passed < c.run.fail_fraction * st.fed
-        heave = np.array([r.get("boom_heave", np.nan) for r in rows if r["phase"] == 2])
-        heave_max = float(np.nanmax(heave)) if np.isfinite(heave).any() else float("nan")
-        summary = dict(
-            scene=c.name, seed=c.seed, walls=c.channel.walls,
-            cd1=c.water.cd1, vw1_m_s=c.water.vw1, cd2=c.water.cd2, vw2_m_s=c.water.vw2,
-            boom_force_N=boom, wall_force_N=wall, barrier_force_N=barrier, bed_inlet_force_N=other,
-            under_ice_drag_N=drag,
-            force_balance_error=abs(boom + wall + barrier + other - drag) / abs(drag) if drag else float("nan"),
-            forces_averaged_over_s=float(t[-1] - t[last][0] + c.output.series_interval),
-            H1_m=st.H1, H2_m=H2, H1_probe_hits=st.H1_points, H2_probe_hits=int(np.isfinite(probes["thickness"]).sum()),
-            length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
-            phase1_length_m=st.cover1.length_m if st.cover1 else float("nan"),
-            floe_count=int(act.sum()), floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
-            floes_passed_under=st.passed_under, floes_passed_over=st.passed_over,
-            boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
-            energy_balance_error=e.balance_error, sim_time_s=sim.time,
-            wall_time_s=st.wall_before + time.perf_counter() - self.t_wall0, steps=sim.step_count, dt_s=self.dt,
-            rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max,
-            max_neighbours=c.numerics.max_neighbours)
+        summary = run_summary(c, st, ext, H2, probes, int(act.sum()), e, sim, self.dt,
+                              st.wall_before + time.perf_counter() - self.t_wall0, complete)
         self.writer.close(summary, complete)
         tmp = self.out / "summary.json.tmp"                # written last, atomically: its presence means done
         tmp.write_text(json.dumps(summary, indent=1))
