@@ -24,9 +24,12 @@ from .sweep import summary_complete
 
 COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
            "replicates", "boom_held", "dt", "wall_time_s", "sim_time_s", "force_balance_error",
-           "energy_balance_error", "floes", "start", "changed", "stop_reason"]
+           "energy_balance_error", "floes", "start", "changed", "stop_reason",
+           "F_boom_sd", "F_wall_sd", "H1_sd", "H2_sd", "length_sd", "phase1_floes", "phase1_length"]
 UNITS = dict(discharge="m^3/s", Vw1="m/s", Vw2="m/s", F_boom="N", F_wall="N", H1="m", H2="m", length="m", dt="s",
-             wall_time_s="s", sim_time_s="s")
+             wall_time_s="s", sim_time_s="s", F_boom_sd="N", F_wall_sd="N", H1_sd="m", H2_sd="m", length_sd="m",
+             phase1_length="m")
+SPREAD = ("F_boom", "F_wall", "H1", "H2", "length")
 
 
 PHYSICS_TABLES = ("channel", "water", "ice", "friction", "boom")
@@ -67,6 +70,7 @@ def our_row(case, summaries: list[dict]) -> dict:
     held = [s for s in summaries if s["boom_held"]]
     use = held or summaries
     m = lambda k: float(np.mean([s[k] for s in use]))  # noqa: E731
+    sd = lambda k: float(np.std([s[k] for s in use], ddof=1)) if len(use) > 1 else float("nan")  # noqa: E731
     return dict(discharge=discharge_of(case.name), walls=case.channel.walls, source="ticeboom",
                 Cd1=case.water.cd1, Cd2=case.water.cd2, Vw1=case.water.vw1, Vw2=case.water.vw2,
                 F_boom=m("boom_force_N"), F_wall=m("wall_force_N"), H1=m("H1_m"), H2=m("H2_m"),
@@ -74,7 +78,12 @@ def our_row(case, summaries: list[dict]) -> dict:
                 dt=summaries[0]["dt_s"], wall_time_s=m("wall_time_s"), sim_time_s=m("sim_time_s"),
                 force_balance_error=m("force_balance_error"), energy_balance_error=m("energy_balance_error"),
                 floes=m("floe_count"), start=case.feed.start,
-                stop_reason="; ".join(sorted({s["stop_reason"] for s in summaries})))
+                stop_reason="; ".join(sorted({s["stop_reason"] for s in summaries})),
+                **{f"{k}_sd": sd(key) for k, key in zip(SPREAD, ("boom_force_N", "wall_force_N", "H1_m", "H2_m",
+                                                               "length_m"))},
+                phase1_floes=float(np.mean([s["floes_fed"] for s in summaries])),
+                phase1_length=float(np.mean([s["phase1_length_m"] for s in summaries])),
+                runs=[dict(s) for s in summaries])
 
 
 def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], overrides: dict) -> list[dict]:
@@ -145,6 +154,9 @@ def write_table(rows: list[dict], out: Path, command: str):
             if v is None or (isinstance(v, float) and not np.isfinite(v)):
                 return "—"
             s = fmt.format(v * scale)
+            spread = r.get(f"{k}_sd")
+            if spread is not None and np.isfinite(spread):
+                s += " ± " + fmt.format(spread * scale)
             if failed and k != "H1":
                 return f"[{s}]"
             if ref is not None and ref.get(k):
@@ -159,7 +171,59 @@ def write_table(rows: list[dict], out: Path, command: str):
     if failed_any:
         lines += ["", "[ ]: the boom failed in every run of the case (ice passed it): the values are those of "
                   "the last seconds before the run stopped, not an equilibrium, and are not compared."]
+    lines += error_lines(rows) + run_lines(rows)
     (out / "table4.md").write_text("\n".join(lines) + "\n")
+
+
+def _held_majority(r: dict) -> bool:
+    held, _, total = str(r.get("boom_held", "")).partition("/")
+    return held.isdigit() and total.isdigit() and 2 * int(held) > int(total)
+
+
+def error_lines(rows: list[dict]) -> list[str]:
+    """Mean |relative error| of F_boom and F_wall against the experiments over
+    the cases whose boom held in a majority of runs, for ticeboom (each runs
+    folder) and for the paper's simulations on the same cells."""
+    out = []
+    for dt in sorted({r["dt"] for r in rows if r["source"] == "ticeboom" and "dt" in r}):
+        ours, paper, cases = [], [], []
+        for r in rows:
+            if r["source"] != "ticeboom" or r.get("dt") != dt or not _held_majority(r):
+                continue
+            exp = table4_row(r["discharge"], r["walls"], "experiment")
+            sim = table4_row(r["discharge"], r["walls"], "paper_simulation")
+            if exp is None or sim is None:
+                continue
+            cases.append(f"{r['walls']} {r['discharge']:.3f}")
+            for k in ("F_boom", "F_wall"):
+                ours.append(abs(r[k] - exp[k]) / exp[k])
+                paper.append(abs(sim[k] - exp[k]) / exp[k])
+        if cases:
+            out += ["", f"Mean |error| of F_boom and F_wall against the experiments, dt = {dt:g} s, over the "
+                    f"cases held in a majority of runs ({', '.join(cases)}): ticeboom {100 * np.mean(ours):.0f} %, "
+                    f"the paper's simulations {100 * np.mean(paper):.0f} % on the same cells."]
+        else:
+            out += ["", f"dt = {dt:g} s: no case with an experiment row held in a majority of runs."]
+    return out
+
+
+def run_lines(rows: list[dict]) -> list[str]:
+    """One line per run: its outcome, the floes that passed the boom (under,
+    over), the Phase 1 cover (floes fed, length) and the final values."""
+    out = ["", "## Runs", "",
+           "| Q (m^3/s) | walls | dt (s) | seed | outcome | passed (under, over) | Phase 1 floes | "
+           "Phase 1 length (m) | H1 (mm) | F_boom (N) | F_wall (N) | H2 (mm) | length (m) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for s in sorted(r.get("runs", []), key=lambda s: s["seed"]):
+            out.append("| " + " | ".join([
+                f"{r['discharge']:.3f}", r["walls"], f"{s['dt_s']:g}", str(s["seed"]),
+                "held" if s["boom_held"] else f"failed ({s['stop_reason']})",
+                f"{s['floes_passed']} ({s.get('floes_passed_under', '-')}, {s.get('floes_passed_over', '-')})",
+                str(s["floes_fed"]), f"{s['phase1_length_m']:.2f}", f"{1e3 * s['H1_m']:.1f}",
+                f"{s['boom_force_N']:.2f}", f"{s['wall_force_N']:.2f}", f"{1e3 * s['H2_m']:.1f}",
+                f"{s['length_m']:.2f}"]) + " |")
+    return out
 
 
 def tasks_of(scenes: Path, cases: list[str], seeds: list[int], root: Path, overrides: dict) -> list:
