@@ -522,6 +522,21 @@ def test_jam_theory_of_the_short_rough_flume(short_runs, tmp_path):
         integral = j.fig8_f_star[k] * j.tau_Pa * j.width_m ** 2
         assert through == pytest.approx(integral, abs=0.1 * (s["boom_force_N"] + s["wall_force_N"]))
     assert (tmp_path / "fig8.png").stat().st_size > 10_000 and (tmp_path / "jam_theory.json").is_file()
+    # a run kept as its small results (summary.json, jam_theory.json; no run.h5) is tabulated from them
+    import argparse
+    import json
+    import shutil
+
+    from ticeboom.jamtheory import table5_main
+    from ticeboom.table4 import physics_changes, write_run_record
+    kept = tmp_path / "kept" / "crrel_rough_q043" / "seed1"
+    write_run_record(d, kept)
+    assert physics_changes(kept) == physics_changes(d) != ""          # the short flume differs from the defaults
+    shutil.copy(d / "summary.json", kept / "summary.json")
+    shutil.copy(tmp_path / "jam_theory.json", kept / "jam_theory.json")
+    assert json.loads((kept / "summary.json").read_text())["boom_held"]
+    assert table5_main(argparse.Namespace(runs=[str(tmp_path / "kept")], out=str(tmp_path / "t5"))) == 0
+    assert f"| {j.K1:.3f} | {j.mu:.3f} |" in (tmp_path / "t5" / "table5.md").read_text()
 
 
 def test_an_interrupted_run_still_writes_its_outputs(tmp_path, monkeypatch):

@@ -218,6 +218,18 @@ def analyze_run(path, out=None) -> JamTheory:
     return j
 
 
+def analysis_of(run_dir: Path) -> JamTheory:
+    """The jam theory of a finished run: from its run.h5 (analyze_run, which
+    rewrites jam_theory.json and the figures), or, where only the small
+    results were kept, from its jam_theory.json."""
+    if (run_dir / "run.h5").is_file():
+        return analyze_run(run_dir)
+    kept = run_dir / "jam_theory.json"
+    if kept.is_file():
+        return JamTheory(**json.loads(kept.read_text()))
+    raise SceneError("run", str(run_dir), "a run folder with run.h5 or jam_theory.json")
+
+
 def table5_main(args) -> int:
     """`ticeboom table5`: jam theory of every finished crrel_* run in --runs,
     beside the paper's Table 5 -> docs/results/table5.csv/.md."""
@@ -239,7 +251,7 @@ def table5_main(args) -> int:
                 ch = physics_changes(d, scenes / f"{d.parent.name}.toml")
                 failed.append(f"{d.parent.name} seed {summ['seed']}" + (f" ({ch})" if ch else ""))
             continue
-        j = analyze_run(d)
+        j = analysis_of(d)
         q = int(d.parent.name.rsplit("_q", 1)[1]) / 1000
         rows.append(dict(discharge=q, walls=summ["walls"], source="ticeboom", seed=summ["seed"], K1=j.K1, mu=j.mu,
                          mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star,

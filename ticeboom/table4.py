@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import OutputError
 from .output import open_run
 from .paper_data import table4_row
 from .scenefile import load_case
@@ -35,6 +36,30 @@ SPREAD = ("F_boom", "F_wall", "H1", "H2", "length")
 PHYSICS_TABLES = ("channel", "water", "ice", "friction", "boom")
 
 
+def run_record(run_dir: Path) -> dict | None:
+    """The case a run was made with, {"case": case as a dict, "scene_toml":
+    the scene file's text when it started}: from its run.h5, else from the
+    case.json kept beside its summary (write_run_record); None if neither."""
+    run_dir = Path(run_dir)
+    if (run_dir / "run.h5").is_file():
+        with open_run(run_dir / "run.h5") as f:
+            return {"case": json.loads(f.attrs["case_json"]), "scene_toml": str(f.attrs["scene_toml"])}
+    try:
+        return json.loads((run_dir / "case.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def write_run_record(run_dir: Path, dest: Path):
+    """Keep a run's case (run_record) as dest/case.json, so that its small
+    results (summary.json, jam_theory.json) are labelled without run.h5."""
+    rec = run_record(run_dir)
+    if rec is None:
+        raise OutputError(f"{run_dir}: no run.h5 or case.json to take the run's case from")
+    Path(dest).mkdir(parents=True, exist_ok=True)
+    (Path(dest) / "case.json").write_text(json.dumps(rec, indent=1))
+
+
 def physics_changes(run_dir: Path, scene: Path | None = None) -> str:
     """The physical parameters in which a run differs from a scene file, e.g.
     "boom.density=900"; "" when none. The scene file is `scene` where it is
@@ -42,13 +67,15 @@ def physics_changes(run_dir: Path, scene: Path | None = None) -> str:
     scene files changed labels old runs by what differs from the current
     files), else the text the run stored when it started (what it set with
     --set). Seeds, numerics, the feed start and outputs are not physics and
-    are not listed."""
+    are not listed. A run kept without its run.h5 is read from its
+    case.json (run_record); with neither, "" ."""
     import tomllib
 
     from .scenefile import case_from_dict, case_to_dict
-    with open_run(Path(run_dir) / "run.h5") as f:
-        case = json.loads(f.attrs["case_json"])
-        text = f.attrs["scene_toml"]
+    rec = run_record(run_dir)
+    if rec is None:
+        return ""
+    case, text = rec["case"], rec["scene_toml"]
     if scene is not None and Path(scene).is_file():
         text = Path(scene).read_text()
     base = case_to_dict(case_from_dict(tomllib.loads(text)))
@@ -105,7 +132,7 @@ def collect(scenes: Path, cases: list[str], seeds: list[int], runs: list[Path], 
                 row["start"] = _start_of(root / name, case.feed.start)
                 row["changed"] = " ".join(sorted({physics_changes(root / name / f"seed{seed}",
                                                                   scenes / f"{name}.toml") for seed in seeds
-                                                  if (root / name / f"seed{seed}" / "run.h5").is_file()} - {""}))
+                                                  } - {""}))
                 rows.append(row)
                 found = True
         if not found:
@@ -120,9 +147,8 @@ def _start_of(case_dir: Path, default: str) -> str:
     one word when all agree, else each seed's ("seed1 prefill, seed2 feed")."""
     starts = {}
     for d in sorted(case_dir.glob("seed*")):
-        if (d / "run.h5").is_file():
-            with open_run(d / "run.h5") as f:
-                starts[d.name] = json.loads(f.attrs["case_json"])["feed"]["start"]
+        if (rec := run_record(d)) is not None:
+            starts[d.name] = rec["case"]["feed"]["start"]
     if not starts:
         return default
     if len(set(starts.values())) == 1:
