@@ -4,8 +4,8 @@ disk_disk_reference evaluates both rims of every pair (rim_vs_disk: the
 closed form where it applies, else a full rim scan refined by false
 position with the Illinois modification), with none of the shortcuts of
 ticeboom.engine.geometry.disk_disk_warm (warm start, certificate, the arc
-facing the other disk, Newton); tests/test_geometry.py checks that both
-find the same minimum.
+facing the other disk, Newton); tests/test_geometry_disk_disk.py and
+tests/test_geometry_warm.py check that both find the same minimum.
 """
 import taichi as ti
 
@@ -74,7 +74,7 @@ def rim_vs_disk(c, n, R, cb, nb, Rb):
 def disk_disk_reference(ca, na, Ra, cb, nb, Rb, par_tol):
     """disk_disk evaluated the plain way (both rims always, Illinois
     refinement): the reference disk_disk is tested against
-    (tests/test_geometry.py)."""
+    (tests/test_geometry_disk_disk.py)."""
     pa = ca
     pb = cb
     if Ra == 0.0 and Rb == 0.0:

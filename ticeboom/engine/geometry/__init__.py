@@ -25,7 +25,7 @@ Instead of the paper's iterative elastic band, the same fixed point to
   start (the rim direction of its last closest point) is searched first.
   The tests compare it with a reference evaluation (both rims always,
   Illinois false position, tests/geometry_reference.py): the same minimum
-  to 1e-13 rad (tests/test_geometry.py);
+  to 1e-13 rad (tests/test_geometry_disk_disk.py);
 - parallel (or nearly, angle < par_tol) disks whose faces overlap: a whole
   region is closest; the contact point is put at the middle of the lens where
   the projected faces overlap (no spurious torque, no dependence on a guess).

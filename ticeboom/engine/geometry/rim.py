@@ -55,7 +55,7 @@ def _refine_rim(c, u, v, R, lo, hi, dlo, dhi, th, cb, nb, Rb):
     Newton step is below 1e-13 rad (quadratic convergence: the root is then
     known far below that) or the bracket is below 1e-13, the tolerance of
     the Illinois steps of the tests' reference evaluation: both locate the
-    same root to 1e-13 rad (tests/test_geometry.py).
+    same root to 1e-13 rad (tests/test_geometry_disk_disk.py).
     Returns the root and its cos and sin (turned along, turn_to)."""
     ct = ti.cos(th)
     st = ti.sin(th)

@@ -144,7 +144,7 @@ def rim_warm_flat(c, n, R, cb, nb, Rb, w0, bail_flat: ti.template()):
     stacked, slightly tilted floes).
     What the certificate accepts after one step is the closest pair to the
     certificate's own bound (see is_fixed_point; its squared distance is
-    the reference's to 1e-12, tests/test_geometry.py); its point lies off
+    the reference's to 1e-12, tests/test_geometry_warm.py); its point lies off
     the converged one by about the square of that step (quadratic
     convergence: under 1e-8 rad, 6e-10 m on the paper's floes, within
     the narrow phase's 1e-9 m). Measured on the warm pairs of the bench's settled
