@@ -47,7 +47,7 @@ def test_floe_settles_at_the_draft_of_archimedes():
 
 def test_boom_log_floats_at_its_draft():
     # A horizontal capsule (28 mm x 305 mm log) floats where 1000 V_sub = rho V:
-    # centre at -1.0885 mm for 550 kg/m^3 (capsule table, tests/test_buoyancy_tables.py);
+    # centre at -1.0885 mm for 550 kg/m^3 (capsule table, tests/test_buoyancy_capsules.py);
     # the boom material of add_paper_materials is materials.BOOM_DENSITY.
     from ticeboom.buoyancy_tables import draft_capsule_horizontal
     from ticeboom.materials import BOOM_DENSITY
