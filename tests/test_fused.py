@@ -5,7 +5,7 @@ bit."""
 import numpy as np
 import pytest
 
-from test_flume import short_flume
+from flume_helpers import short_flume
 from ticeboom import InstabilityError
 from ticeboom.engine.solver import Simulation
 from ticeboom.flume import build_flume

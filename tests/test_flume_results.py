@@ -1,0 +1,103 @@
+"""Jam theory on hand-made arrangements (ticeboom.jamtheory: the section
+force, Eq. 7) and the tables of runs (Table 4's start column, the physics a
+run changed on its scene file, Table 5's failed runs)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ticeboom.scenefile import case_from_dict
+
+
+def test_section_force_counts_only_contacts_that_cross_the_section():
+    from ticeboom.jamtheory import section_force
+    x = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
+    pi, pj = np.array([0, 1]), np.array([1, 2])
+    pf = np.array([[-2.0, 0.3, 0], [-5.0, 0, 0]])     # force on i from j: pushing i upstream (compression)
+    assert section_force(x, pi, pj, pf, 0.05) == pytest.approx(2.0)
+    assert section_force(x, pi, pj, pf, 0.15) == pytest.approx(5.0)
+    assert section_force(x, pi, pj, pf, 0.5) == 0.0
+    assert section_force(x, pj, pi, -pf, 0.15) == pytest.approx(5.0)   # either owner order
+
+
+def test_eq7_limits():
+    from ticeboom.jamtheory import eq7
+    mu1 = 0.375
+    assert eq7(np.log(10) / (2 * mu1), mu1) == pytest.approx(0.9 / (2 * mu1))
+    assert eq7(1e3, mu1) == pytest.approx(1 / (2 * mu1)) and eq7(0.0, mu1) == 0.0
+
+
+def test_table4_start_column_names_each_seed_when_they_differ(tmp_path):
+    # The "start" column of Table 4 comes from the runs' own parameters: one
+    # word when all seeds agree, each seed's start when they do not.
+    import json
+
+    import h5py
+    from ticeboom.table4 import _start_of
+    for seed, start in ((1, "prefill"), (2, "feed")):
+        d = tmp_path / "case" / f"seed{seed}"
+        d.mkdir(parents=True)
+        with h5py.File(d / "run.h5", "w") as f:
+            f.attrs["case_json"] = json.dumps({"feed": {"start": start}})
+    assert _start_of(tmp_path / "case", "feed") == "seed1 prefill, seed2 feed"
+    (tmp_path / "case" / "seed2" / "run.h5").unlink()
+    assert _start_of(tmp_path / "case", "feed") == "prefill"
+    assert _start_of(tmp_path / "none", "feed") == "feed"
+
+
+def _fake_run(d, toml_text, case):
+    import json
+
+    import h5py
+    from ticeboom.scenefile import case_to_dict
+    d.mkdir(parents=True)
+    with h5py.File(d / "run.h5", "w") as f:
+        f.attrs["case_json"] = json.dumps(case_to_dict(case))
+        f.attrs["scene_toml"] = toml_text
+
+
+def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
+    # Table 4 and 5 rows say which physical parameters a run changed with
+    # --set (seeds, numerics and outputs are not physics).
+    import dataclasses
+    import tomllib
+
+    from ticeboom.table4 import physics_changes
+    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
+    case = case_from_dict(tomllib.loads(text))
+    _fake_run(tmp_path / "same", text, dataclasses.replace(
+        case, seed=2, numerics=dataclasses.replace(case.numerics, max_neighbours=64)))
+    assert physics_changes(tmp_path / "same") == ""
+    other_rule = "both" if case.friction.edge_rule == "either" else "either"
+    _fake_run(tmp_path / "heavy", text, dataclasses.replace(
+        case, boom=dataclasses.replace(case.boom, density=900.0),
+        friction=dataclasses.replace(case.friction, edge_rule=other_rule)))
+    assert physics_changes(tmp_path / "heavy") == f"friction.edge_rule={other_rule} boom.density=900"
+    # a table made after the scene file changed labels the run by what it
+    # differs in from the file as it is now
+    now = tmp_path / "crrel_smooth_q053.toml"
+    assert "[boom]" not in text                       # the boom at its default density
+    now.write_text(text + "\n[boom]\ndensity = 900.0\n")
+    assert physics_changes(tmp_path / "heavy", now) == f"friction.edge_rule={other_rule}"
+    assert physics_changes(tmp_path / "same", now) == "boom.density=800"
+    assert physics_changes(tmp_path / "same", tmp_path / "missing.toml") == ""
+
+
+def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_path, capsys):
+    import argparse
+    import dataclasses
+    import json
+    import tomllib
+
+    from ticeboom.jamtheory import table5_main
+    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
+    case = case_from_dict(tomllib.loads(text))
+    for root, rho in (("a", case.boom.density), ("b", 900.0)):         # the scene file's density, then another
+        d = tmp_path / root / "crrel_smooth_q053" / "seed2"
+        _fake_run(d, text, dataclasses.replace(case, boom=dataclasses.replace(case.boom, density=rho)))
+        (d / "summary.json").write_text(json.dumps({"boom_held": False, "stop_reason": "boom failed", "seed": 2}))
+    rc = table5_main(argparse.Namespace(runs=[str(tmp_path / "a"), str(tmp_path / "b")], out=str(tmp_path / "out")))
+    md = (tmp_path / "out" / "table5.md").read_text()
+    assert rc == 0 and "crrel_smooth_q053 seed 2, crrel_smooth_q053 seed 2 (boom.density=900)." in md
+    assert "| changed |" in md and (tmp_path / "out" / "table5.csv").read_text().startswith(
+        "discharge,walls,source,seed,changed,K1")
