@@ -257,7 +257,7 @@ def test_team_steps_of_spheres_give_the_run_of_one_launch_per_step(tmp_path):
 
 def test_sphere_pair_results_in_local_buffers_give_the_same_run(tmp_path):
     # runtime.slot_buffers (large sphere scenes): the passes of
-    # contacts.sphere_pairs hand their results on in local buffers and
+    # spheres.sphere_pairs hand their results on in local buffers and
     # store them in the slots only for the gather (a partner in a later
     # member's share) and the host (a launch's last step). Forced on for
     # 600 spheres (rounds of SPHERE_CHUNK = 8 slots: with a skin of 0.1 m
@@ -279,7 +279,7 @@ def test_sphere_pair_results_in_local_buffers_give_the_same_run(tmp_path):
 def test_pair_sum_scale_is_the_largest_safe_power_of_two():
     # the fixed point of the pair sums: 256 terms at the force bound stay
     # below 2^62, twice the scale would not; the paper's floes get 2^43
-    from ticeboom.engine.contacts import PAIR_SUM_TERMS, pair_sum_scale
+    from ticeboom.engine.pair_sums import PAIR_SUM_TERMS, pair_sum_scale
     kn, eta, mu, reach, lever = 2000.0, 5.15, 1.0, 0.015, 0.077
     s = pair_sum_scale(kn, eta, mu, reach, lever)
     assert s == 2.0 ** 43

@@ -48,7 +48,7 @@ SLOT_BUFFER_MIN_BODIES = 10000     # runtime.slot_buffers: spheres from this man
 
 def slot_buffers(n_bodies: int, spheres_only: bool) -> bool:
     """Hand a sphere's pair results between the three passes of
-    contacts.sphere_pairs in local buffers, storing them in the pair's slot
+    spheres.sphere_pairs in local buffers, storing them in the pair's slot
     only where the gather or the host reads them? For scenes of spheres of
     at least SLOT_BUFFER_MIN_BODIES bodies on a CPU, whose slots no longer
     fit the caches: on the 2-vCPU VM of docs/performance.md (both

@@ -1,15 +1,12 @@
 """Stage 1 of a step: contact forces on each body from its own pairs and the
-static bodies (narrow phase from geometry, law from contact_law).
+static bodies (narrow phase from geometry; each contact's frame, guard and
+law from contact_point and contact_law; a scene of spheres' pairs from
+spheres).
 
 Body i evaluates the pairs (i, j > i) of its half list and stores, per slot,
 the force on i, the lever arms, the overlap and the tangential history.
 The pair forces and moments on each body are summed in integer fixed point
-(fix, pair_sum_scale), so that their sum does not depend on the order of
-its terms: body i adds its own pairs' share to body_f_pair[i] and, where j
-lies in the same task's range of bodies (all of them in the serial fused
-step, a team member's share in the team step), the reaction to
-body_f_pair[j]; stage 2 gathers the rest from the slots
-(motion.gather_forces). So the serial step, the team step on any number of
+(pair_sums), so that the serial step, the team step on any number of
 threads and the parallel step give the same sums bit for bit.
 Its contacts with static segments and planes are summed into
 body_f_static / body_t_static and kept per slot; their reactions are summed
@@ -25,68 +22,21 @@ field's `+=` is an atomic operation in a parallel loop (for a float, a
 compare-and-swap loop), and each body's entries are written by its own task
 alone.
 """
-import math
-
 import taichi as ti
 
-from . import contact_law as law
 from . import geometry as geo
 from . import neighbours
 from . import quaternion as quat
 from . import tethers
 from . import water
+from .contact_point import contact_frame, face_blend, guard_overlap, predicted_motion, resolve
 from .kinds import BodyKind
+from .pair_sums import add_pair_sums
+from .spheres import sphere_pairs
 
 vec3 = ti.math.vec3
 EZ = vec3(0.0, 0.0, 1.0)
 LOAD_SCALE = 2.0 ** 40   # fixed point for static loads: 1 unit = 2^-40 N (or N m)
-PAIR_SUM_TERMS = 256      # pairs summed into one body, far above any packing's touching neighbours
-
-
-def pair_sum_scale(kn, eta, mu_max, reach_max, lever_max) -> float:
-    """The power of two by which pair forces [N] and moments [N m] are
-    scaled to i64 for their sums (fix): the largest that keeps a sum of
-    PAIR_SUM_TERMS contributions below 2^62 when each is at the bound
-    (1 + mu) (k_n reach + eta 100 m/s) [N] times an arm of lever_max [m]
-    (overlaps up to the cores touching, a relative speed of twice the
-    default speed guard). It depends on the contact law and the bodies'
-    sizes only, not on the slots or guards a resumed run may change. For
-    the paper's floes and for the bench's spheres (k_n = 2000 N/m,
-    eta = 5.15 kg/s, mu up to 1) 2^43: a resolution of 1.1e-13 N, against
-    contact forces of 0.1-100 N."""
-    fn = kn * reach_max + eta * 100.0
-    bound = PAIR_SUM_TERMS * (1.0 + mu_max) * fn * max(1.0, lever_max)
-    return 2.0 ** math.floor(62 - math.log2(max(bound, 1e-300)))
-
-
-@ti.func
-def fix(v, scale):
-    """A force or moment in the fixed point of the pair sums (i64 per
-    component; truncation, so fix(-v) = -fix(v) and a pair's two shares
-    cancel exactly)."""
-    return ti.cast(v * scale, ti.i64)
-
-
-@ti.func
-def add_pair_sums(s: ti.template(), j, hi, scale, f, m_i, m_j, f_own, t_own):
-    """A touching pair's force f and moments m_i, m_j (on i, on j) [N, N m]
-    in fixed point: i's share onto (f_own, t_own), returned; the reaction
-    onto j's accumulators where j lies in the task's range (j < hi; the
-    gather reads the others from the slot)."""
-    fk = fix(f, scale)
-    f_own += fk
-    t_own += fix(m_i, scale)
-    if j < hi:                                # j is this task's too, later (scatter: hi = n)
-        s.body_f_pair[j] = s.body_f_pair[j] - fk
-        s.body_t_pair[j] = s.body_t_pair[j] + fix(m_j, scale)
-    return f_own, t_own
-
-
-@ti.func
-def predicted_motion(s: ti.template(), i):
-    """Velocity and world angular velocity of body i at the force time n
-    (motion.predict, stored by the previous step's stage 2)."""
-    return s.body_vp[i], s.body_wp[i]
 
 
 @ti.func
@@ -134,76 +84,6 @@ def static_loads(s: ti.template(), rec):
                     if (listed >> p) & 1 == 1 and s.plane_delta[i, p] > 0.0:
                         f = s.plane_force[i, p]
                         record_load(s, rec, p, -f, (s.plane_cp[i, p] - s.plane_point[p]).cross(-f))
-
-
-@ti.func
-def face_blend(gap, pa, face, pc, sn, gap_c, tau):
-    """Near-parallel face contact (docs/physics.md, "Face contacts"), as a C1 blend.
-
-    With u = sn / tau < 1 (sn: sine of the angle between the faces), the gap
-    goes from the value at the lens centre (u = 0: a floe lying flat feels no
-    torque) to the true closest distance (u >= 1, the paper's closest point):
-        gap_eff = gap + (gap_c - gap) (1 - u)^2,
-    and the force acts on the line from the lens centre pc towards the closest
-    point pa with lever fraction dgap_eff/dgap-slope w = 4u - 3u^2. The
-    potential stays continuous, so a flat floe does not chatter on the kink of
-    the closest-point distance. Returns (gap_eff, base point on A's core)."""
-    g = gap
-    base = pa
-    if face == 1 and sn < tau:
-        u = sn / tau
-        g = gap + (gap_c - gap) * (1.0 - u) ** 2
-        base = pc + (4.0 * u - 3.0 * u * u) * (pa - pc)
-    return g, base
-
-
-@ti.func
-def contact_frame(pa, pb, ra2, rb2, fallback, face, pc, sn, gap_c, tau):
-    """Normal (from b to a), overlap and contact point (middle of the
-    overlap) from the closest core points and the dilation radii. Where the
-    core points coincide, the normal is along `fallback` (normalised here,
-    only then)."""
-    d = pa - pb
-    dist = d.norm()
-    n = d / dist
-    if not dist > 1e-12 * (ra2 + rb2):
-        n = fallback.normalized()
-    gap, base = face_blend(dist, pa, face, pc, sn, gap_c, tau)
-    delta = ra2 + rb2 - gap
-    cp = base - (ra2 - 0.5 * delta) * n
-    return n, delta, cp
-
-
-@ti.func
-def guard_overlap(s: ti.template(), i, delta, reach):
-    """Flag an overlap beyond max_overlap x (sum of the dilation radii): the
-    cores are (nearly) through each other, which no physical case reaches."""
-    if delta > s.max_overlap[None] * reach:
-        ti.atomic_or(s.status[None], 4)
-        ti.atomic_max(s.bad_body[None], i)
-
-
-@ti.func
-def resolve(s: ti.template(), n, delta, cp, xa, va, wa, xb, vb, wb, ft_old, mu_f, mu_e, ea, eb):
-    """Apply Eqs. 1-3 at a contact. Returns (in_contact, force on a, overlap,
-    new history, damping power, slip energy)."""
-    f = vec3(0.0)
-    ft = vec3(0.0)
-    p_damp = 0.0
-    slip = 0.0
-    touching = 0
-    if delta > 0.0:
-        touching = 1
-        vrel = (va + wa.cross(cp - xa)) - (vb + wb.cross(cp - xb))
-        vn = vrel.dot(n)
-        fn, p_damp = law.normal_force(s.kn[None], s.eta[None], delta, vn)          # Eq. 1
-        mu = law.friction_coefficient(mu_f, mu_e, ea, eb, s.edge_either)
-        ft, slip = law.tangential_force(ft_old, n, vrel - vn * n, s.kt[None],      # Eqs. 2-3
-                                        s.dt[None], mu, fn)
-        f = fn * n + ft
-    else:
-        delta = 0.0
-    return touching, f, delta, ft, p_damp, slip
 
 
 @ti.func
@@ -277,155 +157,6 @@ def pair_geometry(s: ti.template(), i, k, j, ki, xi, ni, R1i, xj, nj, tol):
                     s.pair_epa[i, k] = s.body_epoch[i]
                     s.pair_epb[i, k] = s.body_epoch[j]
     return pa, pb, ea, eb, face, pc, sn, gap_c, fresh
-
-
-SPHERE_CHUNK = 8     # slots per round of sphere_pairs' three passes, with local buffers
-
-
-@ti.func
-def sphere_pairs(s: ti.template(), i, hi, keep, xi, vi, wi, R2i, mi, scale, half_inv_kt):
-    """Body i's pairs in a scene of spheres (Simulation.spheres_only), as
-    the general loop of body_contacts evaluates them, in three passes: the
-    normal and overlap of each pair, the law (Eqs. 1-3), then the sums in
-    fixed point (add_pair_sums). A pair's law is one long chain of
-    dependent operations (distance, normal, relative velocity, forces), and
-    the CPU overlaps one pair's chain with the next pair's only where the
-    loop is short enough for both to be in flight: on a settled
-    4,000-sphere pack one thread's stage 1 took 0.68-0.69 ms in three
-    passes, 0.75-0.76 in two (law, then sums) and 0.80-0.82 in one
-    (docs/performance.md, "Where a step's time goes").
-
-    The passes hand each other the normal, overlap, force and n x F_t in
-    the pair's slot (pair_force, pair_delta, pair_lever), or, where
-    Simulation.slot_buffers (runtime.slot_buffers: large scenes), in local
-    buffers on the stack for rounds of up to SPHERE_CHUNK slots; then the
-    slots get them only where something reads them: the gather of stage 2
-    (j >= hi, a partner in a later member's share: motion.gather_forces)
-    and the host after a launch's last step (keep = 1). The history F_t
-    goes to its slot every step either way, and the run is the same bit for
-    bit. From n x F_t the sums and the gather form both moments ((cp - x) x
-    F = -(R2 - delta/2) n x F_t for either sphere, contact_frame). Returns
-    i's share (f_own, t_own), the damping and slip energies [J] and the
-    pairs evaluated."""
-    dt = s.dt[None]
-    f_own = ti.Vector([0, 0, 0], ti.i64)
-    t_own = ti.Vector([0, 0, 0], ti.i64)
-    e_damp = 0.0
-    e_slip = 0.0
-    n_fresh = 0
-    cnt = s.pair_count[i]
-    if ti.static(s.slot_buffers):
-        C = ti.static(SPHERE_CHUNK)
-        for c in range((cnt + C - 1) // C):
-            k0 = c * C
-            m = ti.min(C, cnt - k0)
-            jb = ti.Vector.zero(ti.i32, C)
-            db = ti.Vector.zero(ti.f64, C)
-            nb = ti.Matrix.zero(ti.f64, C, 3)     # the normal, then the force
-            lb = ti.Matrix.zero(ti.f64, C, 3)     # n x F_t
-            for u in range(m):
-                j = s.pair_j[i, k0 + u]
-                n, delta, fresh = _sphere_normal(s, i, j, xi, R2i)
-                n_fresh += fresh
-                jb[u] = j
-                db[u] = delta
-                for d in ti.static(range(3)):
-                    nb[u, d] = n[d]
-            for u in range(m):
-                k = k0 + u
-                j = jb[u]
-                f, lever, delta, p_damp, slip = _sphere_law(s, i, k, j, db[u], ti.Vector([nb[u, 0], nb[u, 1], nb[u, 2]]),
-                                                            False, xi, vi, wi, R2i, mi, half_inv_kt)
-                if keep == 1 or j >= hi:
-                    s.pair_force[i, k] = f
-                    s.pair_lever[i, k] = lever
-                    s.pair_delta[i, k] = delta
-                db[u] = delta
-                for d in ti.static(range(3)):
-                    nb[u, d] = f[d]
-                    lb[u, d] = lever[d]
-                e_damp += p_damp * dt
-                e_slip += slip
-            for u in range(m):
-                if db[u] > 0.0:                               # (apart, the pair adds zeros)
-                    f_own, t_own = _sphere_sums(s, jb[u], hi, scale, db[u], ti.Vector([nb[u, 0], nb[u, 1], nb[u, 2]]),
-                                                ti.Vector([lb[u, 0], lb[u, 1], lb[u, 2]]), R2i, f_own, t_own)
-    else:
-        for k in range(cnt):
-            n, delta, fresh = _sphere_normal(s, i, s.pair_j[i, k], xi, R2i)
-            n_fresh += fresh
-            s.pair_force[i, k] = n
-            s.pair_delta[i, k] = delta
-        for k in range(cnt):
-            f, lever, delta, p_damp, slip = _sphere_law(s, i, k, 0, s.pair_delta[i, k], vec3(0.0), True,
-                                                        xi, vi, wi, R2i, mi, half_inv_kt)
-            s.pair_force[i, k] = f
-            s.pair_lever[i, k] = lever
-            s.pair_delta[i, k] = delta
-            e_damp += p_damp * dt
-            e_slip += slip
-        for k in range(cnt):
-            delta = s.pair_delta[i, k]
-            if delta > 0.0:                               # (apart, the pair adds zeros)
-                f_own, t_own = _sphere_sums(s, s.pair_j[i, k], hi, scale, delta, s.pair_force[i, k], s.pair_lever[i, k],
-                                            R2i, f_own, t_own)
-    return f_own, t_own, e_damp, e_slip, n_fresh
-
-
-@ti.func
-def _sphere_normal(s: ti.template(), i, j, xi, R2i):
-    """sphere_pairs' first pass for the pair (i, j): the normal n (from j
-    to i) and overlap delta [m] where the spheres may touch (else zeros),
-    and 1 if they may."""
-    xj = s.body_x[j]
-    reach = R2i + s.body_R2[j]
-    n = vec3(0.0)
-    delta = 0.0
-    fresh = 0
-    if (xj - xi).norm_sqr() < reach * reach:   # neighbours.may_touch
-        fresh = 1
-        n, delta, cp = contact_frame(xi, xj, R2i, s.body_R2[j], xi - xj, 0, xi, 0.0, 0.0, 1.0)
-        guard_overlap(s, i, delta, reach)
-    return n, delta, fresh
-
-
-@ti.func
-def _sphere_law(s: ti.template(), i, k, j, delta, n, from_slot: ti.template(), xi, vi, wi, R2i, mi, half_inv_kt):
-    """sphere_pairs' second pass for slot k of body i (partner j, overlap
-    delta [m], normal n; from_slot: j and n read from the slot, where the
-    first pass left them, only if the pair touches): the law of Eqs. 1-3
-    (resolve), the new history F_t stored in the slot. Returns the force
-    on i [N], n x F_t [N], the overlap (0 if apart), the damping power [W]
-    and the slip energy [J]."""
-    ft_old = s.pair_ft[i, k]
-    f = vec3(0.0)
-    ft = vec3(0.0)
-    lever = vec3(0.0)
-    p_damp = 0.0
-    slip = ft_old.norm_sqr() * half_inv_kt        # released if the pair is apart
-    d = delta
-    if d > 0.0:
-        if ti.static(from_slot):
-            j = s.pair_j[i, k]
-            n = s.pair_force[i, k]
-        vj, wj = predicted_motion(s, j)
-        mj = s.body_material[j]
-        touching, f, d, ft, p_damp, slip = resolve(
-            s, n, d, xi - (R2i - 0.5 * d) * n, xi, vi, wi, s.body_x[j], vj, wj,
-            ft_old, s.mu_flat[mi, mj], s.mu_edge[mi, mj], 1, 1)
-        lever = n.cross(ft)
-    else:
-        d = 0.0
-    s.pair_ft[i, k] = ft
-    return f, lever, d, p_damp, slip
-
-
-@ti.func
-def _sphere_sums(s: ti.template(), j, hi, scale, delta, f, lever, R2i, f_own, t_own):
-    """sphere_pairs' third pass for a touching pair: its force and both
-    moments into the fixed-point sums (add_pair_sums)."""
-    return add_pair_sums(s, j, hi, scale, f, law.sphere_moment(R2i, delta, lever),
-                         law.sphere_moment(s.body_R2[j], delta, lever), f_own, t_own)
 
 
 @ti.func

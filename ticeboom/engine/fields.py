@@ -14,7 +14,7 @@ from ..buoyancy_tables import get_capsule_table, get_table
 from ..errors import SceneError
 from ..runtime import TEAM_LINE as LINE
 from ..shapes import capsule_mass_properties, disk_volume
-from . import contacts, motion, neighbours
+from . import motion, neighbours, pair_sums
 from . import quaternion as quat
 from .fieldio import FieldBlock
 from .kinds import BodyKind
@@ -166,7 +166,7 @@ class Fields:
         self.body_q_ref = ti.Vector.field(4, f64, shape=n)
         self.body_f_static, self.body_t_static = V3(n), V3(n)
         # the pair forces and moments on each body in fixed point
-        # (contacts.fix: 1 unit = 1 / pair_fix N or N m), as stage 1 adds
+        # (pair_sums.fix: 1 unit = 1 / pair_fix N or N m), as stage 1 adds
         # them (motion.gather_forces adds the rest); empty between steps
         for name, f in record_fields(n, dict(body_f_pair=(i64, 3), body_t_pair=(i64, 3))).items():
             setattr(self, name, f)          # one record: stage 1 adds to both together
@@ -261,7 +261,7 @@ class Fields:
         FieldBlock copy (one kernel per element type, compiled once per
         simulation, instead of one per field)."""
         sc, num, con = self.scene, self.scene.numerics, self.scene.contact
-        scale = contacts.pair_sum_scale(con.kn, con.eta, float(max(sc.mu_flat.max(), sc.mu_edge.max())),
+        scale = pair_sums.pair_sum_scale(con.kn, con.eta, float(max(sc.mu_flat.max(), sc.mu_edge.max())),
                                         2.0 * float(sc.R2.max()), float((sc.R1 + sc.R2).max()))
         v = dict(dt=num.dt, kn=con.kn, eta=con.eta, kt=con.kt_ratio * con.kn, face_angle=num.face_angle,
                  par_tol=max(num.face_angle, 1e-9), skin=num.skin, kick=0.5, max_speed=num.max_speed,

@@ -19,7 +19,7 @@ import taichi as ti
 
 from . import contact_law as law
 from . import quaternion as quat
-from .contacts import fix
+from .pair_sums import fix
 
 
 @ti.func
@@ -79,7 +79,7 @@ def advance_quaternion(q, w_new, dt, exponential: ti.template()):
 @ti.func
 def gather_forces(s: ti.template(), i, scatter: ti.template()):
     """Total force and moment (world) on body i: the pair forces and moments
-    in fixed point (contacts.fix), whose sum is the same in any order, then
+    in fixed point (pair_sums.fix), whose sum is the same in any order, then
     the static contacts and water (stage 1's sum), then gravity. Stage 1
     left in body_f_pair[i] i's share of its own pairs and the reactions its
     task could add itself; the reverse pairs whose owner lies before i's

@@ -36,7 +36,7 @@ class ReadBack:
         used = (np.arange(M)[None, :] < cnt[:, None]) & (self.pair_delta.to_numpy() > 0)
         ii, kk = np.nonzero(used)
         pj = self.pair_j.to_numpy()[ii, kk]
-        if self.spheres_only:       # the middle of the overlap on the line of centres (contacts.contact_frame)
+        if self.spheres_only:       # the middle of the overlap on the line of centres (contact_point.contact_frame)
             d = x[ii] - x[pj]
             nrm = d / np.linalg.norm(d, axis=1)[:, None]
             arm = -(self.scene.R2[ii] - 0.5 * self.pair_delta.to_numpy()[ii, kk])[:, None] * nrm

@@ -26,7 +26,7 @@ class Restart:
         the last step; a slot beyond its body's pair count is unused, and is
         given as 0 there, as is its overlap (a launch of many steps writes
         them in its last step only: contacts.body_contacts,
-        contacts.sphere_pairs), so the state does not depend on how the
+        spheres.sphere_pairs), so the state does not depend on how the
         steps were launched."""
         arrays = self._field_block(tuple(self._fields())).to_numpy()
         live = np.arange(self.max_pairs)[None, :] < arrays["pair_count"][:, None]

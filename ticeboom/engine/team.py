@@ -5,7 +5,7 @@ Each member of the team is one long-lived task; the members share out
 stage 1 and stage 2 by ranges of bodies (team_split), meet at a barrier
 after each, and member 0 does the serial stage 3. The shares move towards
 equal times from the polls each member waited (_team_balance); the pair
-sums are in fixed point (contacts.fix), so the results do not depend on
+sums are in fixed point (pair_sums.fix), so the results do not depend on
 the shares: the same numbers bit for bit as the step kernel.
 """
 import taichi as ti
@@ -40,7 +40,7 @@ class TeamStep:
         team_split[k - 1, w] to team_split[k - 1, w + 1] - 1. In stage 1 the
         member adds the reactions of its pairs within its share as it goes
         and leaves the others for stage 2's gather; the pair sums are in
-        fixed point (contacts.fix), so they do not depend on the shares."""
+        fixed point (pair_sums.fix), so they do not depend on the shares."""
         lo = self.team_split[k - 1, w]
         hi = self.team_split[k - 1, w + 1]
         for i in range(lo, hi):
