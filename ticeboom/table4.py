@@ -43,7 +43,7 @@ def run_record(run_dir: Path) -> dict | None:
     run_dir = Path(run_dir)
     if (run_dir / "run.h5").is_file():
         with open_run(run_dir / "run.h5") as f:
-            return {"case": json.loads(f.attrs["case_json"]), "scene_toml": str(f.attrs["scene_toml"])}
+            return {"case": json.loads(f.attrs["case_json"]), "scene_toml": str(f.attrs.get("scene_toml", ""))}
     try:
         return json.loads((run_dir / "case.json").read_text())
     except (OSError, ValueError):
