@@ -28,3 +28,44 @@ def test_cli_reports_bad_input_with_exit_status_2():
                          capture_output=True, text=True)
     assert out.returncode == 2
     assert "ticeboom: error:" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_every_package_is_listed_in_pyproject():
+    """pyproject.toml lists the packages by hand (the scenes ship as
+    ticeboom.scenes from scenes/): a new subpackage must join the list."""
+    import tomllib
+    from pathlib import Path
+
+    from setuptools import find_packages
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    assert set(find_packages(root, include=["ticeboom*"])) <= listed
+
+
+def test_builtin_scenes_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
+    from ticeboom import SceneError
+    from ticeboom.cli import main
+    from ticeboom.scenefile import load_case, resolve_scene
+    monkeypatch.chdir(tmp_path)
+    assert resolve_scene("quick_rough").name == "quick_rough.toml"
+    assert resolve_scene("sweeps/quick_vw2.toml").parent.name == "sweeps"
+    assert load_case("quick_smooth").name == "quick_smooth"
+    (tmp_path / "mine.toml").write_text((resolve_scene("quick_rough")).read_text())
+    assert resolve_scene("mine.toml").resolve() == tmp_path / "mine.toml"    # a path still works
+    with pytest.raises(SceneError, match="nosuch.*quick_rough"):
+        resolve_scene("nosuch")
+    assert main(["scenes"]) == 0
+    out = capsys.readouterr().out
+    assert "quick_rough" in out and "crrel_smooth_q053" in out and "sweeps/quick_vw2" in out
+
+
+def test_table4_writes_next_to_its_runs_by_default(tmp_path, monkeypatch):
+    from ticeboom.cli import main
+    monkeypatch.chdir(tmp_path)
+    runs = tmp_path / "runs" / "table4"
+    assert main(["table4", "--collect-only", "--cases", "crrel_rough_q043", "--seeds", "1",
+                 "--runs", str(runs)]) == 0
+    assert (runs / "table4.md").is_file() and not (tmp_path / "docs").exists()
+    assert main(["table4", "--collect-only", "--cases", "crrel_rough_q043", "--seeds", "1",
+                 "--runs", str(runs), "--out", str(tmp_path / "t")]) == 0
+    assert (tmp_path / "t" / "table4.csv").is_file()

@@ -32,6 +32,18 @@ def _run(args) -> int:
     return 130 if summary["stop_reason"].startswith("interrupted") else 0
 
 
+def _scenes(args) -> int:
+    import tomllib
+
+    from .scenefile import builtin_scenes, scenes_dir
+    d = scenes_dir()
+    print(f"built-in scenes ({d}):")
+    for name in builtin_scenes():
+        desc = tomllib.loads((d / f"{name}.toml").read_text()).get("description", "")
+        print(f"  {name:24s} {' '.join(str(desc).split())[:90]}")
+    return 0
+
+
 def _table4(args) -> int:
     from .table4 import main as table4_main
     return table4_main(args)
@@ -130,7 +142,8 @@ def main(argv=None) -> int:
     _backend_args(d)
     d.set_defaults(func=_demo)
     r = sub.add_parser("run", help="run a scene file (e.g. scenes/quick_rough.toml): run.h5, summary.json, forces.png")
-    r.add_argument("scene", help="scene file (.toml)")
+    r.add_argument("scene", help="scene file (.toml) or a built-in scene's name, e.g. quick_rough "
+                   "(`ticeboom scenes` lists them)")
     r.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene value, e.g. --set seed=2 --set numerics.dt=2e-3")
@@ -143,12 +156,12 @@ def main(argv=None) -> int:
     _backend_args(r)
     r.set_defaults(func=_run)
     t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
-    t4.add_argument("--scenes", default="scenes", help="folder with crrel_*.toml (default scenes)")
+    t4.add_argument("--scenes", default=None, help="folder with crrel_*.toml (default: the built-in scenes)")
     t4.add_argument("--cases", nargs="+", default=None, help="case names (default: all crrel_* files)")
     t4.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="replicates (default 1 2 3)")
     t4.add_argument("--runs", nargs="+", default=["runs/table4"],
                     help="folder(s) of runs: new runs go to the first; each folder gives its own rows")
-    t4.add_argument("--out", default="docs/results", help="where table4.csv/.md go (default docs/results)")
+    t4.add_argument("--out", default=None, help="where table4.csv/.md go (default: the first --runs folder)")
     t4.add_argument("--set", action="append", metavar="KEY=VALUE", help="override values in every case")
     t4.add_argument("--collect-only", action="store_true",
                     help="do not run: build the table from the summaries already in --runs")
@@ -157,7 +170,7 @@ def main(argv=None) -> int:
     t4.set_defaults(func=_table4)
     sw = sub.add_parser("sweep", help="run every combination of a sweep file on Dask workers: DIR/<run>/, "
                         "DIR/sweep.csv, DIR/sweep.md")
-    sw.add_argument("sweep", help="sweep file (.toml; e.g. scenes/sweeps/quick_vw2.toml)")
+    sw.add_argument("sweep", help="sweep file (.toml) or a built-in sweep's name, e.g. sweeps/quick_vw2")
     sw.add_argument("--out", required=True, help="output folder: one folder per run, sweep.csv, sweep.md")
     sw.add_argument("--threads-per-worker", type=int, default=None,
                     help="Taichi threads in each worker process (default 1; also --threads)")
@@ -169,6 +182,8 @@ def main(argv=None) -> int:
     _backend_args(sw)
     _cluster_args(sw)
     sw.set_defaults(func=_sweep)
+    sc = sub.add_parser("scenes", help="list the built-in scenes (names for `ticeboom run NAME`) and their folder")
+    sc.set_defaults(func=_scenes)
     a = sub.add_parser("analyze", help="ice-jam theory of a finished run: jam_theory.json, fig8.png, fig9.png")
     a.add_argument("run", help="run folder (or its run.h5)")
     a.add_argument("--out", default=None, help="output folder (default: the run folder)")
@@ -176,9 +191,9 @@ def main(argv=None) -> int:
     t5 = sub.add_parser("table5", help="jam theory of the runs in --runs beside the paper's Table 5")
     t5.add_argument("--runs", nargs="+", default=["runs/table4"],
                     help="folders of RUN/<case>/seed<k> runs (several: e.g. a set run with changed physics)")
-    t5.add_argument("--out", default="docs/results")
-    t5.add_argument("--scenes", default="scenes",
-                    help="scene files the 'changed' column compares each run with (default scenes/; a case "
+    t5.add_argument("--out", default=None, help="where table5.csv/.md go (default: the first --runs folder)")
+    t5.add_argument("--scenes", default=None,
+                    help="scene files the 'changed' column compares each run with (default: the built-in scenes; a case "
                          "without a file there is compared with the scene text the run stored)")
     t5.set_defaults(func=_table5)
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")

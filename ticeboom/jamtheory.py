@@ -220,14 +220,16 @@ def analyze_run(path, out=None) -> JamTheory:
 
 def table5_main(args) -> int:
     """`ticeboom table5`: jam theory of every finished crrel_* run in --runs,
-    beside the paper's Table 5 -> docs/results/table5.csv/.md."""
+    beside the paper's Table 5 -> table5.csv/.md in --out (default: the
+    first --runs folder)."""
     import csv
     import sys
 
     from .paper_data import TABLE5
     from .table4 import physics_changes
     roots = [Path(r) for r in (args.runs if isinstance(args.runs, (list, tuple)) else [args.runs])]
-    scenes = Path(getattr(args, "scenes", None) or "scenes")       # labels: what a run differs in from these files
+    from .scenefile import scenes_dir
+    scenes = Path(getattr(args, "scenes", None) or scenes_dir())   # labels: what a run differs in from these files
     rows = [dict(r, source="paper", seed="", changed="") for r in TABLE5]
     failed = []                                  # finished runs whose boom failed: no equilibrium
     for d in [d for root in roots for d in sorted(root.glob("crrel_*/seed*"))]:
@@ -245,7 +247,7 @@ def table5_main(args) -> int:
                          mu1=j.mu1, f_max=j.f_max_star, x_max=j.x_max_star,
                          changed=physics_changes(d, scenes / f"{d.parent.name}.toml")))
     rows.sort(key=lambda r: (r["walls"], r["discharge"], r["source"] != "paper", str(r["seed"])))
-    out = Path(args.out)
+    out = Path(args.out) if getattr(args, "out", None) else roots[0]
     out.mkdir(parents=True, exist_ok=True)
     cols = ["discharge", "walls", "source", "seed", "changed", "K1", "mu", "mu1", "f_max", "x_max"]
     head = dict(zip(cols, ["discharge", "walls", "source", "seed", "changed", "K1", "mu", "mu1", "f_star_max",

@@ -65,7 +65,7 @@ from .errors import ContactOverflowError, InstabilityError, OutputError, OutputE
 from .flume import build_flume, wall_margin
 from .measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
-from .scenefile import Case, case_to_dict, load_case
+from .scenefile import Case, case_to_dict, load_case, resolve_scene
 from .summary import run_summary
 
 
@@ -594,8 +594,10 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
 
 def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True,
                    resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
+    """Run a scene file (a path or a built-in scene's name: scenefile.resolve_scene); run_case."""
+    path = resolve_scene(path)
     case = load_case(path, overrides)
-    return run_case(case, out, Path(path).read_text(), progress, render_final, resume, overwrite, wall_limit)
+    return run_case(case, out, path.read_text(), progress, render_final, resume, overwrite, wall_limit)
 
 
 def parse_overrides(items: list[str]) -> dict:

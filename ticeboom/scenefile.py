@@ -340,12 +340,43 @@ def stability_limit_of(c: Case) -> float:
     return stability_limit(mass, np.array([R1, 0.5 * c.boom.segment_length - r]), inertia, ContactParams().kn)
 
 
+def scenes_dir() -> Path:
+    """The built-in scene files: ticeboom/scenes/ in an installed package
+    (package data), scenes/ beside the package in a source checkout."""
+    here = Path(__file__).resolve().parent
+    for d in (here / "scenes", here.parent / "scenes"):
+        if d.is_dir() and any(d.glob("*.toml")):
+            return d
+    raise SceneError("scenes", str(here / "scenes"), "the built-in scene files (reinstall ticeboom)")
+
+
+def builtin_scenes() -> list[str]:
+    """Names of the built-in scenes ("quick_rough", ..., "sweeps/quick_vw2")."""
+    d = scenes_dir()
+    return sorted(str(p.relative_to(d).with_suffix("")) for p in d.rglob("*.toml"))
+
+
+def resolve_scene(name_or_path) -> Path:
+    """A scene (or sweep) file: an existing path as given, else a built-in
+    scene by name, with or without ".toml" ("quick_rough",
+    "sweeps/quick_vw2"). SceneError naming the built-in scenes otherwise."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    if not path.is_absolute():
+        p = scenes_dir() / path
+        for cand in (p, p.with_name(p.name + ".toml")):
+            if cand.is_file():
+                return cand
+    raise SceneError("scene", str(name_or_path), "an existing .toml file or a built-in scene: "
+                     + ", ".join(builtin_scenes()) + " (`ticeboom scenes` lists them)")
+
+
 def load_case(path, overrides: dict | None = None) -> Case:
-    """Read and validate a scene file; overrides {"table.key": value} replace
-    values (e.g. {"seed": 3, "numerics.dt": 2e-3}) before validation."""
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError("scene", str(path), "an existing .toml scene file")
+    """Read and validate a scene file (a path or a built-in scene's name,
+    resolve_scene); overrides {"table.key": value} replace values (e.g.
+    {"seed": 3, "numerics.dt": 2e-3}) before validation."""
+    path = resolve_scene(path)
     try:
         d = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:

@@ -153,11 +153,15 @@ def _values(key: str, spec, src: str, integer: bool = False) -> list:
 
 def load_sweep(path, overrides: dict | None = None) -> Sweep:
     """Read and validate a sweep file and every case it makes; overrides
-    (`--set`) join the file's [set] for every run."""
-    path = Path(path)
+    (`--set`) join the file's [set] for every run. path: a file, or a
+    built-in sweep's name ("sweeps/quick_vw2", scenefile.resolve_scene)."""
+    from .scenefile import resolve_scene
     src = str(path)
-    if not path.is_file():
-        raise SceneError("sweep", src, "an existing .toml sweep file")
+    try:
+        path = resolve_scene(path)
+    except SceneError:
+        raise SceneError("sweep", src, "an existing .toml sweep file or a built-in sweep (`ticeboom scenes` "
+                         "lists them)") from None
     try:
         d = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:

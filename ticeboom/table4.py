@@ -1,5 +1,6 @@
 """`ticeboom table4`: run the paper's flume cases (seeds as replicates) and
-write docs/results/table4.csv and table4.md beside the paper's rows.
+write table4.csv and table4.md beside the paper's rows, into --out (default:
+the first --runs folder, runs/table4).
 
 Each run goes to RUNS/<case>/seed<k>/ (run.h5, summary.json, forces.png);
 the (case, seed) runs go through the sweep machinery (ticeboom/sweep.py):
@@ -19,7 +20,7 @@ import numpy as np
 
 from .output import open_run
 from .paper_data import table4_row
-from .scenefile import load_case
+from .scenefile import load_case, scenes_dir
 from .sweep import summary_complete
 
 COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
@@ -248,7 +249,7 @@ def check_cases_of(tasks):
 def main(args) -> int:
     from .run import parse_overrides
     from .sweep import check_records, cluster_client, execute, prepare_workers
-    scenes = Path(args.scenes)
+    scenes = Path(args.scenes) if args.scenes else scenes_dir()
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)
     runs = [Path(r) for r in args.runs]
@@ -271,6 +272,7 @@ def main(args) -> int:
                 sys.stderr.write(f"table4: {k}: {st}\n")
     rows = collect(scenes, cases, args.seeds, runs, over)
     cmd = "ticeboom table4 " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "ticeboom table4"
-    write_table(rows, Path(args.out), cmd)
-    print((Path(args.out) / "table4.md").read_text())
+    out = Path(args.out) if args.out else runs[0]
+    write_table(rows, out, cmd)
+    print((out / "table4.md").read_text())
     return 0
