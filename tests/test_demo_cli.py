@@ -69,3 +69,12 @@ def test_table4_writes_next_to_its_runs_by_default(tmp_path, monkeypatch):
     assert main(["table4", "--collect-only", "--cases", "crrel_rough_q043", "--seeds", "1",
                  "--runs", str(runs), "--out", str(tmp_path / "t")]) == 0
     assert (tmp_path / "t" / "table4.csv").is_file()
+
+
+def test_ci_runs_the_readme_test_command():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    readme = [ln.strip() for ln in (root / "README.md").read_text().splitlines()]
+    cmd = next(ln for ln in readme if ln.startswith("python3 -m venv") and "pytest tests -n 2" in ln)
+    assert cmd in (root / ".ci" / "run").read_text().splitlines()
+    assert not any(ln.startswith(("python ", "pip install")) for ln in readme)   # python3, inside a venv
