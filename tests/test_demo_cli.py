@@ -78,3 +78,49 @@ def test_ci_runs_the_readme_test_command():
     cmd = next(ln for ln in readme if ln.startswith("python3 -m venv") and "pytest tests -n 2" in ln)
     assert cmd in (root / ".ci" / "run").read_text().splitlines()
     assert not any(ln.startswith(("python ", "pip install")) for ln in readme)   # python3, inside a venv
+
+
+def test_version_and_help_for_every_option(capsys):
+    import argparse
+
+    from ticeboom import __version__
+    from ticeboom.cli import build_parser, main
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"ticeboom {__version__}"
+    p = build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {a.dest}" for name, sp in sub.choices.items() for a in sp._actions
+               if not isinstance(a, argparse._HelpAction) and not a.help]
+    assert not missing
+    for name, sp in sub.choices.items():              # logging options on every command
+        assert {"--quiet", "--log-level", "-v"} <= set(sp._option_string_actions), name
+
+
+def test_progress_without_a_terminal_is_plain_lines():
+    import io
+
+    from ticeboom.progress import Progress
+    out = io.StringIO()
+    bar = Progress(20.0, stream=out, every_s=0.0)
+    for k in range(1, 11):
+        bar.update(0.1 * k, 30.0 if k > 5 else None, phase=1 if k <= 5 else 2, floes=40 + k)
+    bar.close()
+    text = out.getvalue()
+    assert "\r" not in text and len(text.splitlines()) == 10
+    assert "phase 2  t = 1.0 of <= 30.0 s  floes 50" in text and "sim-s/s  ETA <= " in text
+
+
+def test_progress_on_a_terminal_is_a_bar():
+    import io
+
+    from ticeboom.progress import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    out = Tty()
+    bar = Progress(20.0, stream=out)
+    bar.update(5.0, phase=1, floes=12)
+    bar.close()
+    assert bar.written == "" and "ETA <=" in out.getvalue() and "floes 12" in out.getvalue()

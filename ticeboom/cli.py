@@ -1,11 +1,13 @@
-"""Command line: `ticeboom demo`, `run`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`, `bench`,
-`stability`, `layer-strength`."""
+"""Command line: `ticeboom demo`, `run`, `scenes`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`,
+`bench`, `stability`, `layer-strength`; `ticeboom --version`. Every command takes -v, --quiet and --log-level
+(ticeboom.progress.setup_logging)."""
 import argparse
 import json
 import sys
 from pathlib import Path
 
 from .errors import ContactOverflowError, InstabilityError, TiceboomError
+from .progress import LEVELS, setup_logging
 
 
 def _demo(args) -> int:
@@ -124,21 +126,32 @@ def _layer_strength(args) -> int:
     return 0
 
 
-def _backend_args(p):
-    """--arch, --threads, --quiet: shared by the commands that run Taichi."""
-    p.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"])
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--quiet", action="store_true")
+def _backend_args(p, threads_help: str = "CPU threads for Taichi (default: all cores)"):
+    """--arch, --threads: shared by the commands that run Taichi."""
+    p.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "gpu"],
+                   help="Taichi backend (default cpu); a backend this machine lacks is an error")
+    p.add_argument("--threads", type=int, default=None, help=threads_help)
 
 
-def main(argv=None) -> int:
+def _log_args(p):
+    """-v, --quiet, --log-level: on every command."""
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more messages (debug level)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress report; warnings and errors only")
+    p.add_argument("--log-level", default=None, choices=LEVELS,
+                   help="message level (overrides -v and --quiet; default info)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `ticeboom` command line: one subcommand per task."""
+    from . import __version__
     p = argparse.ArgumentParser(prog="ticeboom", description="3-D DEM of river ice booms (Hopkins & Tuthill 2002)")
+    p.add_argument("--version", action="version", version=f"ticeboom {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="run the built-in floating jam (300 floes) and write its outputs")
     d.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    d.add_argument("--floes", type=int, default=300)
+    d.add_argument("--floes", type=int, default=300, help="number of floes (default 300)")
     d.add_argument("--seconds", type=float, default=15.0, help="simulated time [s]")
-    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--seed", type=int, default=1, help="random seed of the floes' placement (default 1)")
     _backend_args(d)
     d.set_defaults(func=_demo)
     r = sub.add_parser("run", help="run a scene file (e.g. scenes/quick_rough.toml): run.h5, summary.json, forces.png")
@@ -153,7 +166,7 @@ def main(argv=None) -> int:
     r.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     r.add_argument("--wall-limit", type=float, default=None, metavar="SECONDS",
                    help="stop cleanly with a checkpoint after this much wall time (resume with --resume)")
-    _backend_args(r)
+    _backend_args(r, "CPU threads for Taichi (default: numerics.threads of the scene, else all cores)")
     r.set_defaults(func=_run)
     t4 = sub.add_parser("table4", help="run the paper's cases and write the Table 4 comparison")
     t4.add_argument("--scenes", default=None, help="folder with crrel_*.toml (default: the built-in scenes)")
@@ -165,7 +178,7 @@ def main(argv=None) -> int:
     t4.add_argument("--set", action="append", metavar="KEY=VALUE", help="override values in every case")
     t4.add_argument("--collect-only", action="store_true",
                     help="do not run: build the table from the summaries already in --runs")
-    _backend_args(t4)
+    _backend_args(t4, "Taichi threads in each worker process (default 1)")
     _cluster_args(t4)
     t4.set_defaults(func=_table4)
     sw = sub.add_parser("sweep", help="run every combination of a sweep file on Dask workers: DIR/<run>/, "
@@ -179,7 +192,7 @@ def main(argv=None) -> int:
                     help="override a scene value in every run (joins the sweep file's [set])")
     sw.add_argument("--plot", action="append", metavar="OUTPUT:PARAM",
                     help="also draw OUTPUT against PARAM, e.g. boom_force_N:water.vw2 (DIR/plot_*.png)")
-    _backend_args(sw)
+    _backend_args(sw, "Taichi threads in each worker process, as --threads-per-worker")
     _cluster_args(sw)
     sw.set_defaults(func=_sweep)
     sc = sub.add_parser("scenes", help="list the built-in scenes (names for `ticeboom run NAME`) and their folder")
@@ -199,25 +212,28 @@ def main(argv=None) -> int:
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")
     rd.add_argument("run", help="run folder (or its run.h5)")
     rd.add_argument("--out", default=None, help="frame folder (default RUN/frames)")
-    rd.add_argument("--view", default="fig3", choices=["fig3", "plan", "side"])
+    rd.add_argument("--view", default="fig3", choices=["fig3", "plan", "side"],
+                    help="camera: the paper's Fig. 3 perspective, plan from above, side elevation (default fig3)")
     rd.add_argument("--color", default="height", choices=["height", "speed", "load"],
                     help="what colours the floes (load: contact forces, key snapshots only)")
     rd.add_argument("--t0", type=float, default=None, help="first time [s]")
     rd.add_argument("--t1", type=float, default=None, help="last time [s]")
     rd.add_argument("--every", type=int, default=1, help="every k-th snapshot")
-    rd.add_argument("--size", type=int, nargs=2, default=[1280, 720], metavar=("W", "H"))
+    rd.add_argument("--size", type=int, nargs=2, default=[1280, 720], metavar=("W", "H"),
+                    help="frame size in pixels (default 1280 720)")
     rd.add_argument("--movie", default=None, help="also write this .mp4")
     rd.add_argument("--label", action="append", help="only snapshots with this label, e.g. 'end of run'")
     rd.set_defaults(func=_render)
     ev = sub.add_parser("export-vtk", help="ParaView time series (.vtp + run.pvd) of a run")
-    ev.add_argument("run")
+    ev.add_argument("run", help="run folder (or its run.h5)")
     ev.add_argument("--out", default=None, help="folder (default RUN/vtk)")
     ev.set_defaults(func=_export_vtk)
     b = sub.add_parser("bench", help="floe-steps per second on dense settled packs")
     b.add_argument("--json", action="store_true", help="print one JSON document")
     b.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000, 16000], help="bodies (64000 is slow)")
-    b.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    b.add_argument("--kinds", nargs="+", default=["disk", "sphere"], choices=["disk", "sphere"])
+    b.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts to time (default 1 2)")
+    b.add_argument("--kinds", nargs="+", default=["disk", "sphere"], choices=["disk", "sphere"],
+                   help="body shapes of the packs (default both)")
     b.add_argument("--steps", type=int, default=300, help="timed steps per case")
     b.add_argument("--settle", type=int, default=None,
                    help="untimed steps before timing (default: disks 3000, spheres 10000)")
@@ -232,7 +248,7 @@ def main(argv=None) -> int:
     st.add_argument("--scenes", nargs="+", default=None, help="scene kinds (default: all)")
     st.add_argument("--time", type=float, default=None, help="simulated time per trial [s] (default per scene)")
     st.add_argument("--out", default=None, help="write this JSON (e.g. docs/results/stability.json)")
-    st.add_argument("--threads", type=int, default=1)
+    st.add_argument("--threads", type=int, default=1, help="CPU threads for Taichi (default 1)")
     st.set_defaults(func=_stability)
     ls = sub.add_parser("layer-strength", help="the load per width at which a single layer of floes rafts "
                                                "(a strip pushed onto a barrier by Eq. 4)")
@@ -248,10 +264,17 @@ def main(argv=None) -> int:
     ls.add_argument("--seconds", type=float, default=30.0, help="simulated time [s] (default 30)")
     ls.add_argument("--seeds", type=int, nargs="+", default=[1], help="seeds (default 1)")
     ls.add_argument("--out", default=None, help="write the results as JSON")
-    _backend_args(ls)
+    _backend_args(ls, "CPU threads for Taichi (default 1)")
     ls.set_defaults(func=_layer_strength)
-    args = p.parse_args(argv)
+    for sp in sub.choices.values():
+        _log_args(sp)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
+        setup_logging(args.verbose, args.quiet, args.log_level)
         return args.func(args)
     except InstabilityError as e:
         print(f"ticeboom: the run became unstable and was stopped: {e}\n"

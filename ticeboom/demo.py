@@ -2,7 +2,6 @@
 channel drift onto a barrier and pile up. Writes summary.json, loads.csv and energy.csv."""
 import csv
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -12,6 +11,7 @@ from .buoyancy_tables import draft_flat
 from .builder import Numerics, SceneBuilder
 from .errors import SceneError
 from .materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, add_paper_materials
+from .progress import Progress
 
 
 def demo_scene(floes: int = 300, seed: int = 1, cd: float = 0.05, vw: float = 0.15) -> SceneBuilder:
@@ -53,6 +53,7 @@ def run_demo(out: Path, floes: int = 300, seconds: float = 4.0, seed: int = 1, p
     steps = int(round(seconds / sim.dt[None]))
     chunk = 100
     loads_rows, energy_rows = [], []
+    bar = Progress(steps * sim.dt[None], enabled=progress)
     for done in range(0, steps, chunk):
         m = min(chunk, steps - done)
         L = sim.advance(m)
@@ -60,12 +61,8 @@ def run_demo(out: Path, floes: int = 300, seconds: float = 4.0, seed: int = 1, p
         e = sim.energy()
         energy_rows.append([sim.time, e.kinetic_translation, e.kinetic_rotation, e.potential, e.elastic_normal,
                             e.elastic_tangential, e.damping, e.slip, e.balance_error])
-        if progress:
-            rate = (done + m) / (time.perf_counter() - t0)
-            sys.stderr.write(f"\r  t = {sim.time:6.2f} s / {seconds:.2f} s   {floes} floes   "
-                             f"{rate:7.0f} steps/s   ETA {(steps - done - m) / rate:5.0f} s ")
-    if progress:
-        sys.stderr.write("\n")
+        bar.update(sim.time, floes=floes)
+    bar.close()
     with open(out / "loads.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["time_s"] + [f"{n}_{c}" for n in names for c in ("Fx_N", "Fy_N", "Fz_N")])

@@ -49,10 +49,10 @@ the end of the current series interval; a second Ctrl-C stops at once.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -61,12 +61,16 @@ from pathlib import Path
 import numpy as np
 
 from .checkpoint import NAME as CHECKPOINT, read_checkpoint, write_checkpoint
-from .errors import ContactOverflowError, InstabilityError, OutputError, OutputExistsError, SceneError
+from .errors import ContactOverflowError, InstabilityError, OutputError, SceneError
 from .flume import build_flume, wall_margin
 from .measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
+from .progress import Progress
+from .rundir import prepare_output
 from .scenefile import Case, case_to_dict, load_case, resolve_scene
 from .summary import run_summary
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -101,48 +105,6 @@ class RunState:
     passed_over: int = 0                   # ... at or above it
     boom_side: np.ndarray | None = None    # per body at the last row: -1 upstream, +1 downstream, 0 inactive
     crossed: np.ndarray | None = None      # per body: already counted as under or over
-
-
-OUTPUTS = ("run.h5", "summary.json", CHECKPOINT, "forces.png")
-
-
-def prepare_output(out: Path, resume: bool, overwrite: bool) -> str:
-    """Check the output folder before anything runs. Returns "new", "resume"
-    (a checkpoint is there), or "done" (resume asked and the run finished).
-    Refuses a folder that already holds a run unless overwrite or resume."""
-    if resume and overwrite:
-        raise SceneError("--resume/--overwrite", "both", "one of them")
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"the output path {out} exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".ticeboom_write_test"
-        probe.write_bytes(b"x")
-        probe.unlink()
-    except OSError as e:
-        raise OutputError(f"the output folder {out} is not writable: {e.strerror or e}") from None
-    held = [n for n in OUTPUTS if (out / n).exists()]
-    if resume:
-        if (out / CHECKPOINT).is_file():
-            return "resume"
-        if _complete(out / "summary.json"):
-            return "done"
-        overwrite = True                    # nothing to continue from: start again
-    elif held and not overwrite:
-        raise OutputExistsError(f"the output folder {out} already holds a run ({', '.join(held)}); "
-                                "use --overwrite to replace it or --resume to continue it")
-    for n in OUTPUTS:
-        (out / n).unlink(missing_ok=True)
-    (out / (CHECKPOINT + ".tmp")).unlink(missing_ok=True)
-    return "new"
-
-
-def _complete(summary: Path) -> bool:
-    """A finished run: its summary.json says complete (a stopping rule was reached)."""
-    try:
-        return bool(json.loads(summary.read_text()).get("complete", False))
-    except (OSError, ValueError):
-        return False
 
 
 class _StopRequest:
@@ -182,6 +144,7 @@ class FlumeRun:
         self.render_final = render_final
         self.out = Path(out)
         self.progress = progress
+        self.bar = Progress(0.0, enabled=False)              # run() starts the report
         self.sb, self.layout = build_flume(case)         # a scene that cannot be built stops here
         self.mode = prepare_output(self.out, resume, overwrite)
         if self.mode == "done":
@@ -245,8 +208,8 @@ class FlumeRun:
         try:
             self.writer = RunWriter.reopen(self.out / "run.h5", host["writer_rows"], host["writer_snaps"])
         except OutputError as e:                 # run.h5 lost or damaged: rebuild its series from the checkpoint
-            sys.stderr.write(f"ticeboom: {e}; writing a new run.h5 with the checkpoint's series "
-                             "(the snapshots before the checkpoint are lost)\n")
+            log.warning("%s; writing a new run.h5 with the checkpoint's series "
+                        "(the snapshots before the checkpoint are lost)", e)
             (self.out / "run.h5").unlink(missing_ok=True)
             self.writer = self._new_writer(self.scene_text)
             for r in self.st.rows:
@@ -323,10 +286,12 @@ class FlumeRun:
         c, sim = self.case, self.sim
         if self.mode == "new":
             sim.set_water(cd=c.water.cd1, vw=0.0)
-        self.t_sim0, self.t_start = sim.time, time.perf_counter()
+        self.t_start = time.perf_counter()
+        self.bar = Progress(self.t_end(), sim.time, enabled=self.progress)
         try:
             return self._loop()
         finally:
+            self.bar.close()
             sim.release()                           # its fields and kernels serve the next run of this layout
 
     def _loop(self) -> dict:
@@ -355,14 +320,12 @@ class FlumeRun:
             st.stop_reason = f"interrupted at t = {sim.time:.1f} s (not at rest; resume from the last checkpoint)"
             complete = False
         except InstabilityError as e:               # keep what was good: rows so far, the last checkpoint
-            self._end_progress()
             self.writer.close_after_error(dict(stop_reason=f"unstable: {e}", sim_time_s=sim.time))
             raise
         except BaseException:
-            self._end_progress()
             self.writer.close_after_error(dict(stop_reason="error", sim_time_s=sim.time))
             raise
-        self._end_progress()
+        self.bar.close()
         return self._finish(complete and not st.stop_reason.startswith("interrupted"))
 
     def interval(self, L: np.ndarray) -> str:
@@ -398,7 +361,7 @@ class FlumeRun:
         if t >= st.next_snapshot - 1e-9:
             self.writer.add_snapshot(t, st.phase, "periodic", s)
             st.next_snapshot += c.output.snapshot_interval
-        self._progress(t, self.t_end(), int(act.sum()))
+        self.bar.update(t, self.t_end(), st.phase, int(act.sum()))
         return self.decide(t, x, act, ext, speed, s)
 
     def count_crossings(self, x, act):
@@ -493,10 +456,6 @@ class FlumeRun:
         st.phase1_end = t
         st.rest_since = None
 
-    def _end_progress(self):
-        if self.progress:
-            sys.stderr.write("\n")
-
     def _finish(self, complete: bool = True) -> dict:
         c, sim, st, lay = self.case, self.sim, self.st, self.layout
         s = sim.state()
@@ -523,18 +482,8 @@ class FlumeRun:
                 from .render import render_run
                 render_run(self.out, self.out / "frames", labels={"end of run"})
             except Exception as e:                  # noqa: BLE001 - a picture must never cost the run's outputs
-                sys.stderr.write(f"ticeboom: the final frame was not rendered ({e})\n")
+                log.warning("the final frame was not rendered (%s)", e)
         return summary
-
-    def _progress(self, t, t_max, floes):
-        if not self.progress:
-            return
-        el = time.perf_counter() - self.t_start      # t_wall0 restarts at every checkpoint (wall-time bookkeeping)
-        rate = (t - self.t_sim0) / el if el > 0 else 0.0
-        eta = (t_max - t) / rate if rate > 0 else float("inf")
-        sys.stderr.write(f"\r  phase {self.st.phase}  t = {t:7.1f} s  floes {floes:5d}  "
-                         f"{rate:6.3f} sim-s/s  ETA <= {eta / 60:6.1f} min ")
-        sys.stderr.flush()
 
 
 GROW_TIMES = 4             # pair-slot growths a run may take (module docstring)
@@ -586,8 +535,9 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
             if e.field != "numerics.max_neighbours" or grown == GROW_TIMES or now >= MAX_SLOTS:
                 raise
             more = grown_slots(now, e.needed)
-            sys.stderr.write(f"\nticeboom: {e}\nticeboom: continuing from the last checkpoint with "
-                             f"numerics.max_neighbours = {more} (the same run as with {more} slots from the start)\n")
+            log.warning("%s", e)
+            log.warning("continuing from the last checkpoint with numerics.max_neighbours = %d (the same run "
+                        "as with %d slots from the start)", more, more)
             case = replace(case, numerics=replace(case.numerics, max_neighbours=more))
             resume, overwrite = True, False
 
