@@ -53,7 +53,7 @@ def assert_same_run(a: Path, b: Path):
         assert np.array_equal(ta[k], tb[k], equal_nan=True), k
     ja, jb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     for k in ja:
-        if k not in ("wall_time_s", "max_neighbours"):        # pair slots do not enter the physics
+        if k not in ("wall_time_s", "max_neighbours", "provenance"):   # pair slots do not enter the physics
             assert ja[k] == jb[k] or (ja[k] != ja[k] and jb[k] != jb[k]), k
 
 
@@ -335,13 +335,13 @@ def test_resume_may_raise_the_stopping_rules_and_gives_the_same_run(reference, t
 
 
 @pytest.mark.xdist_group("tiny_reference")
-def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, capsys):
+def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, caplog):
     """Two slots are too few from the first list build: the run starts again
     with more and is the reference's (32 slots), bit for bit; the summary
     names the slots it ended with."""
     p, ref, ref_summary = reference
     s = run_scene_file(p, tmp_path / "few", {"numerics.max_neighbours": 2}, progress=False, render_final=False)
-    err = capsys.readouterr().err
+    err = caplog.text                                      # logged as warnings (ticeboom.run)
     assert "a body has 3 neighbours within reach but numerics.max_neighbours = 2" in err
     assert "continuing from the last checkpoint with numerics.max_neighbours = 11" in err
     assert s["max_neighbours"] == 11 and ref_summary["max_neighbours"] == 32
@@ -350,7 +350,7 @@ def test_too_few_pair_slots_grow_and_give_the_same_run(reference, tmp_path, caps
 
 @pytest.mark.long       # `python -m pytest tests -n 2 -m long`
 @pytest.mark.xdist_group("tiny_reference")
-def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path, capsys, monkeypatch):
+def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path, caplog, monkeypatch):
     """A run that outgrows its slots after checkpoints were written continues
     from the last one with more slots: the same run as the reference. (The
     overflow is raised where the engine raises it, after a list build; the
@@ -374,7 +374,7 @@ def test_slots_outgrown_mid_run_continue_from_the_checkpoint(reference, tmp_path
     # rebuild inside the launch, and the host only where the lists overflowed)
     monkeypatch.setenv("TICEBOOM_FUSED_STEPS", "0")
     s = run_scene_file(p, tmp_path / "mid", {"numerics.max_neighbours": 3}, progress=False, render_final=False)
-    assert "continuing from the last checkpoint with numerics.max_neighbours = 17" in capsys.readouterr().err
+    assert "continuing from the last checkpoint with numerics.max_neighbours = 17" in caplog.text
     assert s["max_neighbours"] == 17
     # continued from a checkpoint (the build at step 0 comes before the restore), not started again
     assert grown_builds and all(k == 0 or k >= 1000 for k in grown_builds) and max(grown_builds) >= 1000

@@ -210,7 +210,8 @@ def profile_run(scene: str, run_dir: str, overrides: dict, reuse: float, interva
     scratch = Path(tempfile.mkdtemp(prefix="ticeboom-profile-"))
     try:
         fr = FlumeRun(case, scratch / "run", progress=False, render_final=False)
-        arrays, host, _, _ = read_checkpoint(Path(run_dir) / "checkpoint.h5", case_to_dict(case0))
+        arrays, host, _, _ = read_checkpoint(Path(run_dir) / "checkpoint.h5", case_to_dict(case0),
+                                             force=True)         # a state to time: any code may have written it
         sim = fr.sim
         sim.restore({k: v for k, v in arrays.items() if k not in sim._REUSE_FIELDS}, host["engine"])
         fr.st, fr.waiting = host["run"], host["waiting"]

@@ -8,7 +8,12 @@ DIR/checkpoint.h5 holds
                      generator state, series rows so far, counters), pickled
                      into a byte array: an internal format, read back only by
                      the ticeboom version that wrote it
-    attrs            ticeboom_version, case_json (the parameters), step, time
+    attrs            ticeboom_version, source_hash (the code that wrote it:
+                     provenance.source_hash), case_json (the parameters), step, time
+
+A checkpoint resumes only under the code that wrote it (the same
+source_hash) and for the same case (GROWABLE values may rise); force=True
+resumes one written by other code, at the user's risk (`--force-resume`).
 
 Writing goes to checkpoint.h5.tmp, is fsync'ed, then renamed over the old
 checkpoint, so at every moment DIR/checkpoint.h5 is either the previous
@@ -17,6 +22,7 @@ complete checkpoint or the new complete one (POSIX rename is atomic).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import pickle
 from pathlib import Path
@@ -26,19 +32,20 @@ import numpy as np
 
 from .errors import OutputError, SceneError
 
+log = logging.getLogger(__name__)
 NAME = "checkpoint.h5"
 
 
 def write_checkpoint(path: Path, arrays: dict[str, np.ndarray], host: dict, case_json: dict, step: int,
                      time: float):
     """Atomically replace `path` with a checkpoint of `arrays` and `host`."""
-    from . import __version__
+    from . import __version__, provenance
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
         with h5py.File(tmp, "w") as f:
-            f.attrs.update(ticeboom_version=__version__, case_json=json.dumps(case_json, sort_keys=True),
-                           step=step, time=time)
+            f.attrs.update(ticeboom_version=__version__, source_hash=provenance.source_hash(),
+                           case_json=json.dumps(case_json, sort_keys=True), step=step, time=time)
             g = f.create_group("fields")
             for k, a in arrays.items():
                 g.create_dataset(k, data=a, compression="lzf" if a.size > 1024 else None)
@@ -88,23 +95,33 @@ def with_defaults(saved: dict) -> dict:
     return saved
 
 
-def read_checkpoint(path: Path, case_json: dict) -> tuple[dict[str, np.ndarray], dict, int, float]:
+def read_checkpoint(path: Path, case_json: dict, force: bool = False) -> tuple[dict[str, np.ndarray], dict, int,
+                                                                               float]:
     """(arrays, host, step, time) of a checkpoint written for the same case
-    by this ticeboom version; SceneError otherwise."""
-    from . import __version__
+    by the same code (module docstring); SceneError otherwise. force:
+    accept a checkpoint of other code (a warning says so)."""
+    from . import __version__, provenance
     path = Path(path)
     try:
         with h5py.File(path, "r") as f:
             version = str(f.attrs["ticeboom_version"])
+            written_by = str(f.attrs.get("source_hash", "unknown"))
             saved = json.loads(f.attrs["case_json"])
             arrays = {k: np.asarray(f["fields"][k][()]) for k in f["fields"]}
             host = pickle.loads(f["host"][()].tobytes())
             step, time = int(f.attrs["step"]), float(f.attrs["time"])
     except (OSError, KeyError) as e:
         raise SceneError("checkpoint", str(path), f"a readable checkpoint written by ticeboom ({e})") from None
-    if version != __version__:
-        raise SceneError("checkpoint", str(path),
-                         f"a checkpoint of ticeboom {__version__} (it was written by {version})")
+    now_src = provenance.source_hash()
+    if written_by != now_src:
+        what = (f"the checkpoint was written by other code (ticeboom {version}, source {written_by}; this is "
+                f"ticeboom {__version__}, source {now_src})")
+        if not force:
+            raise SceneError("checkpoint", str(path),
+                             f"a checkpoint of this code: {what}, and the run may not continue as it would "
+                             "have; add --force-resume to continue it under this code anyway "
+                             "(force_resume=True), or --overwrite to start again")
+        log.warning("%s; continuing under this code (--force-resume)", what)
     now = json.loads(json.dumps(case_json, sort_keys=True))
     saved = _grown(with_defaults(saved), now)
     if saved != now:

@@ -29,7 +29,8 @@ def _run(args) -> int:
     init(args.arch, threads=args.threads or case.numerics.threads or None)
     out = Path(args.out) if args.out else Path("runs") / case.name
     summary = run_scene_file(args.scene, out, over, progress=not args.quiet, render_final=not args.no_render,
-                             resume=args.resume, overwrite=args.overwrite, wall_limit=args.wall_limit)
+                             resume=args.resume, overwrite=args.overwrite, wall_limit=args.wall_limit,
+                             force_resume=args.force_resume)
     print(json.dumps(summary, indent=1))
     return 130 if summary["stop_reason"].startswith("interrupted") else 0
 
@@ -163,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-render", action="store_true", help="skip the final Fig. 3 frame")
     r.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (bit for bit the uninterrupted run)")
+    r.add_argument("--force-resume", action="store_true",
+                   help="with --resume: continue a checkpoint written by other code (a changed ticeboom)")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     r.add_argument("--wall-limit", type=float, default=None, metavar="SECONDS",
                    help="stop cleanly with a checkpoint after this much wall time (resume with --resume)")

@@ -3,7 +3,11 @@
 Layout (units in each dataset's `units` attribute):
 
     /                      attrs: ticeboom_version, scene_name, scene_toml (the
-                           scene file text), case_json (all parameters), created
+                           scene file text), case_json (all parameters), created;
+                           the provenance record (ticeboom.provenance: source_hash,
+                           git_revision, git_dirty, versions, arch, threads, host,
+                           command, scene_hash, started_utc, finished_utc once
+                           the run ends) and all of it as provenance_json
     /scene/                static data: body_kind (0 disk, 1 segment), R1, R2 [m],
                            material, mass [kg], floe_index, boom_index,
                            plane_point, plane_normal, seg_a, seg_b, seg_radius [m],
@@ -106,7 +110,8 @@ class RunWriter:
     """
 
     def __init__(self, path: Path, case_json: dict, scene_toml: str, scene_arrays: dict, scene_attrs: dict,
-                 flush_s: float = 2.0):
+                 flush_s: float = 2.0, provenance: dict | None = None):
+        """provenance: the run's record (ticeboom.provenance), root attributes (None: none)."""
         from . import __version__
         self.path = Path(path)
         self.flush_s = flush_s
@@ -117,6 +122,7 @@ class RunWriter:
             f.attrs.update(ticeboom_version=__version__, scene_name=case_json.get("name", ""),
                            scene_toml=scene_toml, case_json=json.dumps(case_json),
                            created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), complete=0)
+            f.attrs.update(_provenance_attrs(provenance))
             g = f.create_group("scene")
             for k, v in scene_arrays.items():
                 if isinstance(v, list) and v and isinstance(v[0], str):
@@ -255,6 +261,15 @@ class RunWriter:
             with self._open() as f:
                 f.attrs["summary_json"] = json.dumps(summary)
                 f.attrs["complete"] = int(complete)
+                f.attrs.update(_provenance_attrs(summary.get("provenance")))
+
+
+def _provenance_attrs(prov: dict | None) -> dict:
+    """The provenance record as root attributes (provenance.as_attrs); {} without one."""
+    if not prov:
+        return {}
+    from .provenance import as_attrs
+    return as_attrs(prov)
 
 
 _SPACE_HINT = ("; free some disk space and continue the run with --resume (the last checkpoint is intact)")

@@ -66,6 +66,7 @@ from .flume import build_flume, wall_margin
 from .measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_points, probe_thickness
 from .output import RunWriter
 from .progress import Progress
+from .provenance import provenance, utc_now
 from .rundir import prepare_output
 from .scenefile import Case, case_to_dict, load_case, resolve_scene
 from .summary import run_summary
@@ -105,6 +106,7 @@ class RunState:
     passed_over: int = 0                   # ... at or above it
     boom_side: np.ndarray | None = None    # per body at the last row: -1 upstream, +1 downstream, 0 inactive
     crossed: np.ndarray | None = None      # per body: already counted as under or over
+    started_utc: str | None = None         # start of the run's first invocation (provenance)
 
 
 class _StopRequest:
@@ -138,8 +140,9 @@ class FlumeRun:
 
     def __init__(self, case: Case, out: Path, scene_text: str = "", progress: bool = True,
                  render_final: bool = True, resume: bool = False, overwrite: bool = False,
-                 wall_limit: float | None = None):
+                 wall_limit: float | None = None, force_resume: bool = False):
         self.case = case
+        self.force_resume = force_resume
         self.wall_limit = wall_limit
         self.render_final = render_final
         self.out = Path(out)
@@ -173,6 +176,7 @@ class FlumeRun:
                 self.sim.release()
                 raise
             return
+        self.st.started_utc = utc_now()
         self.writer = self._new_writer(scene_text)
         self.st.next_checkpoint = case.output.checkpoint_interval
 
@@ -187,7 +191,14 @@ class FlumeRun:
                  material_names=sc.material_names),
             dict(length=case.channel.length, width=case.channel.width, depth=case.channel.depth,
                  boom_x=case.channel.boom_x, barrier_x=case.barrier_x, walls=case.channel.walls,
-                 cover_target_x=case.cover_target_x, boom_apex_x=lay.boom_apex_x))
+                 cover_target_x=case.cover_target_x, boom_apex_x=lay.boom_apex_x), provenance=self.provenance())
+
+    def provenance(self, finished: bool = False) -> dict:
+        """The run's provenance record (ticeboom.provenance); finished: with the end time now."""
+        prov = provenance(self.case_json, self.st.started_utc)
+        if finished:
+            prov["finished_utc"] = utc_now()
+        return prov
 
     # ------------------------------------------------------------ restart
     def checkpoint(self):
@@ -201,7 +212,7 @@ class FlumeRun:
         write_checkpoint(self.out / CHECKPOINT, arrays, host, self.case_json, self.sim.step_count, self.sim.time)
 
     def _resume(self):
-        arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json)
+        arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json, self.force_resume)
         self.sim.restore(arrays, host["engine"])
         self.st, self.waiting = host["run"], host["waiting"]
         self.rng.bit_generator.state = host["rng"]
@@ -465,7 +476,8 @@ class FlumeRun:
         self.writer.add_snapshot(sim.time, st.phase, "end of run", s, sim.contacts(), probes)
         e = sim.energy()
         summary = run_summary(c, st, ext, H2, probes, int(act.sum()), e, sim, self.dt,
-                              st.wall_before + time.perf_counter() - self.t_wall0, complete)
+                              st.wall_before + time.perf_counter() - self.t_wall0, complete,
+                              self.provenance(finished=True))
         self.writer.close(summary, complete)
         tmp = self.out / "summary.json.tmp"                # written last, atomically: its presence means done
         tmp.write_text(json.dumps(summary, indent=1))
@@ -516,7 +528,8 @@ def grown_slots(now: int, needed: int) -> int:
 
 
 def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True,
-             resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
+             resume: bool = False, overwrite: bool = False, wall_limit: float | None = None,
+             force_resume: bool = False) -> dict:
     """Run a validated case; write out/run.h5, out/summary.json, out/forces.png
     and (render_final) out/frames/ with a Fig. 3 frame of the end of the run.
 
@@ -525,11 +538,13 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
     a finished run returns its summary; no checkpoint: start again).
     wall_limit [s]: stop cleanly with a checkpoint after this much wall
     time (a batch job's limit); resume continues it (each continuation
-    after a pair-slot growth gets the whole limit again).
+    after a pair-slot growth gets the whole limit again). A checkpoint of
+    other code is refused unless force_resume (checkpoint.read_checkpoint).
     Too few pair slots: continued with more (module docstring)."""
     for grown in range(GROW_TIMES + 1):
         try:
-            return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit).run()
+            return FlumeRun(case, Path(out), scene_text, progress, render_final, resume, overwrite, wall_limit,
+                            force_resume).run()
         except ContactOverflowError as e:
             now = case.numerics.max_neighbours
             if e.field != "numerics.max_neighbours" or grown == GROW_TIMES or now >= MAX_SLOTS:
@@ -543,11 +558,13 @@ def run_case(case: Case, out, scene_text: str = "", progress: bool = True, rende
 
 
 def run_scene_file(path, out, overrides: dict | None = None, progress: bool = True, render_final: bool = True,
-                   resume: bool = False, overwrite: bool = False, wall_limit: float | None = None) -> dict:
+                   resume: bool = False, overwrite: bool = False, wall_limit: float | None = None,
+                   force_resume: bool = False) -> dict:
     """Run a scene file (a path or a built-in scene's name: scenefile.resolve_scene); run_case."""
     path = resolve_scene(path)
     case = load_case(path, overrides)
-    return run_case(case, out, path.read_text(), progress, render_final, resume, overwrite, wall_limit)
+    return run_case(case, out, path.read_text(), progress, render_final, resume, overwrite, wall_limit,
+                    force_resume)
 
 
 def parse_overrides(items: list[str]) -> dict:

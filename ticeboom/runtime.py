@@ -72,21 +72,17 @@ def set_cfg_optimization(on: bool):
 
 def kernel_cache_dir() -> str | None:
     """Taichi's offline kernel cache, one folder per version of this
-    package's source: ~/.cache/taichi/ticeboom-<hash of ticeboom/*.py>, so a
+    package's source: ~/.cache/taichi/ticeboom-<provenance.source_hash()>, so a
     kernel compiled from other code is never loaded, whatever Taichi's own
     cache key covers. None (Taichi's default) when the user sets
     TI_OFFLINE_CACHE_FILE_PATH."""
     if os.environ.get("TI_OFFLINE_CACHE_FILE_PATH"):
         return None
-    import hashlib
     from pathlib import Path
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha1()
-    for f in sorted(root.rglob("*.py")):
-        h.update(str(f.relative_to(root)).encode())
-        h.update(f.read_bytes())
+
+    from .provenance import source_hash
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "taichi"
-    return str(base / f"ticeboom-{h.hexdigest()[:12]}")
+    return str(base / f"ticeboom-{source_hash()}")
 
 
 def kernel_cache_options() -> dict:

@@ -16,7 +16,7 @@ import numpy as np
 
 
 def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy, sim, dt: float,
-                wall_time_s: float, complete: bool) -> dict:
+                wall_time_s: float, complete: bool, provenance: dict | None = None) -> dict:
     """The summary dict of a run at its end.
 
     case: the Case; st: the run's RunState (its rows, counts, Phase 1 results
@@ -24,7 +24,9 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
     the thickness probes now; floe_count: active floes now; energy: the
     engine's energy record now; sim: the engine (time, steps, rebuilds);
     dt [s]; wall_time_s: wall time of the whole run, all its resumes
-    included; complete: a stopping rule was reached."""
+    included; complete: a stopping rule was reached; provenance: the
+    record of ticeboom.provenance (code, machine, command, scene hash, start
+    and end), stored under "provenance"."""
     c, rows = case, st.rows
     t = np.array([r["time"] for r in rows])
     last = t >= t[-1] - c.run.average + 1e-9
@@ -50,4 +52,4 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
         energy_balance_error=energy.balance_error, sim_time_s=sim.time,
         wall_time_s=wall_time_s, steps=sim.step_count, dt_s=dt,
         rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max,
-        max_neighbours=c.numerics.max_neighbours)
+        max_neighbours=c.numerics.max_neighbours, provenance=provenance)

@@ -284,7 +284,8 @@ def collect(sweep: Sweep, out, outcome: dict[str, Outcome] | None = None) -> lis
             status = "not run" if not Path(t.out).exists() else "not finished"
             attempts = 0
         row = dict(run_id=t.run_id, **t.values, status=status, attempts=attempts)
-        row.update({k: v for k, v in (s or {}).items() if k not in row})   # (the summary's seed is the varied one)
+        row.update({k: v for k, v in (s or {}).items()          # (the summary's seed is the varied one;
+                    if k not in row and not isinstance(v, dict)})  # provenance stays in summary.json)
         rows.append(row)
     return rows
 
