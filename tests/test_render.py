@@ -10,6 +10,11 @@ from ticeboom import render
 from ticeboom.builder import quaternion_from_z
 from ticeboom.errors import SceneError
 from ticeboom.output import SERIES, VECTORS, RunWriter
+from ticeboom.render_meshes import offscreen_unavailable
+
+# tests that draw pictures need an OpenGL library (EGL, OSMesa, or GL with a display)
+needs_gl = pytest.mark.skipif(offscreen_unavailable() is not None,
+                              reason=f"cannot render here: {offscreen_unavailable()}")
 
 LENGTH, WIDTH, DEPTH, BOOM_X = 4.0, 1.0, 0.2, 3.0
 FR1, FR2 = 0.08, 0.01                   # floe core radius, half-thickness [m]
@@ -90,6 +95,7 @@ def test_rotate_z_matches_builder_quaternions():
     assert np.allclose(render.rotate_z(q), axes, atol=1e-12)
 
 
+@needs_gl
 def test_plan_frame_shows_floes_in_their_colours_at_their_places(run_dir, tmp_path):
     size = (640, 320)
     paths = render.render_run(run_dir, out_dir=tmp_path, view="plan", labels={"end of run"}, size=size)
@@ -115,6 +121,7 @@ def test_plan_frame_shows_floes_in_their_colours_at_their_places(run_dir, tmp_pa
     assert log[0] > log[2] + 20, log
 
 
+@needs_gl
 def test_fig3_puts_the_boom_at_the_left_and_draws_the_floes(run_dir, tmp_path):
     size = (480, 270)
     paths = render.render_run(run_dir, out_dir=tmp_path, view="fig3", labels={"end of run"}, size=size)
@@ -130,6 +137,7 @@ def test_fig3_puts_the_boom_at_the_left_and_draws_the_floes(run_dir, tmp_path):
     assert np.abs(img[r, c] - 255).sum() > 60                   # not white background
 
 
+@needs_gl
 def test_movie_has_one_frame_per_snapshot(run_dir, tmp_path):
     movie = tmp_path / "x.mp4"
     paths = render.render_run(run_dir, out_dir=tmp_path / "frames", view="plan", size=(320, 180), movie=movie,
@@ -145,6 +153,7 @@ def test_movie_has_one_frame_per_snapshot(run_dir, tmp_path):
     assert np.abs(frames[-1].astype(float) - pngs[-1]).mean() < 8     # the movie holds the same pictures
 
 
+@needs_gl
 def test_interrupted_render_keeps_frames_and_a_readable_movie(run_dir, tmp_path, monkeypatch):
     calls = []
     draw = render.draw_bodies
@@ -162,6 +171,7 @@ def test_interrupted_render_keeps_frames_and_a_readable_movie(run_dir, tmp_path,
         assert sum(1 for _ in r) == 2
 
 
+@needs_gl
 def test_load_colouring_falls_back_to_height_with_one_warning(run_dir, tmp_path, capfd):
     paths = render.render_run(run_dir, out_dir=tmp_path, view="side", color_by="load", size=(320, 180))
     assert len(paths) == N_SNAPS
@@ -176,6 +186,7 @@ def test_contact_load_sums_force_magnitudes_per_body(run_dir):
     assert snap.load == pytest.approx([1.0, 2.0, 0.0, 2.0, 0.0])
 
 
+@needs_gl
 def test_no_display_warnings_on_stderr(run_dir, tmp_path, capfd):
     render.render_run(run_dir, out_dir=tmp_path, view="fig3", size=(320, 180), labels={"end of run"})
     err = capfd.readouterr().err
@@ -260,3 +271,14 @@ def test_continued_file_without_a_newer_series_gets_it_filled_with_nan(tmp_path)
         h = f["series/boom_heave"][()]
         assert f["series/time"].shape == (2,) and f["series/boom_heave"].attrs["units"] == "m"
         assert np.isnan(h[0]) and h[1] == 1.0
+
+
+def test_without_opengl_a_picture_names_what_to_install(run_dir, tmp_path, monkeypatch):
+    import ctypes.util
+
+    from ticeboom.errors import RenderError
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    monkeypatch.delenv("VTK_DEFAULT_OPENGL_WINDOW", raising=False)
+    with pytest.raises(RenderError, match="apt-get install -y libgl1 libegl1"):
+        render.render_run(run_dir, out_dir=tmp_path, view="plan", size=(64, 64))
+    assert not list(tmp_path.glob("*.png"))

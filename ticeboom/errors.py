@@ -36,5 +36,9 @@ class OutputExistsError(OutputError):
     """The output folder already holds a run: use overwrite or resume."""
 
 
+class RenderError(TiceboomError, RuntimeError):
+    """No offscreen picture can be made on this machine: names what to install."""
+
+
 class StabilityWarning(UserWarning):
     """numerics.dt is allowed but above what dense packs were measured to stand."""

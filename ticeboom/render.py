@@ -31,7 +31,9 @@ from either bank gives a sensible picture.
 
 Rendering never needs a display: the VTK window class is chosen before the
 first window is made (EGL when there is no DISPLAY, OSMesa when only that
-is installed) unless VTK_DEFAULT_OPENGL_WINDOW is already set.
+is installed) unless VTK_DEFAULT_OPENGL_WINDOW is already set. Without any
+OpenGL library a picture raises RenderError naming the packages to install
+(render_meshes.offscreen_unavailable); the ParaView export needs none.
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ from .render_meshes import (  # noqa: F401 - the meshes, also reachable as rende
     capsule_template,
     disk_template,
     glyph_mesh,
+    require_offscreen,
     walls_mesh,
 )
 
@@ -300,6 +303,7 @@ def _check_size(size, movie) -> tuple[int, int]:
 
 
 def _new_plotter(size, camera: Camera):
+    require_offscreen()                              # a clear error, not a crash in VTK
     pv = _pyvista()
     p = pv.Plotter(off_screen=True, window_size=list(size))
     p.set_background(BACKGROUND)

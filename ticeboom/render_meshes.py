@@ -40,10 +40,41 @@ def _choose_offscreen_backend() -> None:
         os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkOSOpenGLRenderWindow"
 
 
+GL_PACKAGES = "libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6"     # Debian 12 / Ubuntu
+
+
+def offscreen_unavailable() -> str | None:
+    """Why this machine cannot draw offscreen (None: it can): no EGL or
+    OSMesa library, nor libGL with an X display. A VTK window class the
+    user chose (VTK_DEFAULT_OPENGL_WINDOW) is taken as working."""
+    if os.environ.get("VTK_DEFAULT_OPENGL_WINDOW"):
+        return None
+    if ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa"):
+        return None
+    if os.environ.get("DISPLAY") and ctypes.util.find_library("GL"):
+        return None
+    return ("no OpenGL library for offscreen rendering (libEGL or libOSMesa, or libGL with an X display); "
+            f"on Debian or Ubuntu: sudo apt-get install -y {GL_PACKAGES}")
+
+
+def require_offscreen() -> None:
+    """RenderError naming what to install where offscreen_unavailable() says why not."""
+    why = offscreen_unavailable()
+    if why:
+        from .errors import RenderError
+        raise RenderError(f"cannot render: {why}")
+
+
 def _pyvista():
     """pyvista, imported lazily (it is slow to import), set up for offscreen use."""
     _choose_offscreen_backend()
-    import pyvista as pv
+    try:
+        import pyvista as pv
+    except (ImportError, OSError) as e:            # pyvista or VTK missing, or a system library VTK needs
+        from .errors import RenderError
+        raise RenderError(f"cannot load PyVista/VTK ({e}); `pip install pyvista` installs them, and on Debian "
+                          f"or Ubuntu `sudo apt-get install -y libx11-6 {GL_PACKAGES}` the system libraries "
+                          "they use") from None
     pv.OFF_SCREEN = True
     return pv
 
