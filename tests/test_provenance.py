@@ -54,6 +54,9 @@ def test_a_batch_run_logs_plain_lines_and_records_its_provenance(tmp_path):
         assert f.attrs["source_hash"] == prov["source_hash"] and f.attrs["scene_hash"] == prov["scene_hash"]
         assert f.attrs["finished_utc"] == prov["finished_utc"]
         assert ("git_revision" in f.attrs) == (rev is not None)
+        for k in f["snapshots"]:                                      # snapshots hold the angular velocity
+            w = f["snapshots"][k]["w"]
+            assert w.shape == f["snapshots"][k]["v"].shape and w.attrs["units"] == "rad/s"
 
 
 def test_a_checkpoint_of_other_code_is_refused_unless_forced(tmp_path, monkeypatch):

@@ -21,7 +21,8 @@ Layout (units in each dataset's `units` attribute):
                            boom_heave [m] (highest log above its rest height;
                            NaN in rows written by a version without it)
     /snapshots/NNNNN/      attrs time [s], phase, label; x (n, 3) [m],
-                           q (n, 4), v (n, 3) [m/s], active (n,); "key"
+                           q (n, 4), v (n, 3) [m/s], w (n, 3) [rad/s] (angular
+                           velocity in the body frame), active (n,); "key"
                            snapshots (end of Phase 1, end of run) also hold
                            contacts/: pair_i, pair_j, pair_force [N], pair_point [m],
                            static_body, static_id, static_force [N],
@@ -228,7 +229,9 @@ class RunWriter:
         with self._open() as f:
             g = f.create_group(name)
             g.attrs.update(time=t, phase=phase, label=label)
-            for k, unit in (("x", "m"), ("q", "-"), ("v", "m/s")):
+            for k, unit in (("x", "m"), ("q", "-"), ("v", "m/s"), ("w", "rad/s")):
+                if k not in state:                      # (w: a state without angular velocity)
+                    continue
                 d = g.create_dataset(k, data=state[k].astype(np.float32 if not contacts else np.float64),
                                      compression="gzip", compression_opts=4, shuffle=True)
                 d.attrs["units"] = unit

@@ -298,6 +298,9 @@ class FlumeRun:
         if self.mode == "new":
             sim.set_water(cd=c.water.cd1, vw=0.0)
         self.t_start = time.perf_counter()
+        log.info("%s %s into %s at t = %.1f s", "resuming" if self.mode == "resume" else "running", c.name,
+                 self.out, sim.time)
+        log.debug("provenance: %s", self.provenance())
         self.bar = Progress(self.t_end(), sim.time, enabled=self.progress)
         try:
             return self._loop()
