@@ -217,6 +217,27 @@ def test_export_vtk_writes_a_collection_and_loadable_files(run_dir, tmp_path):
     assert np.allclose(walls.cell_data["radius"][:2], 0.05)
 
 
+def test_export_vtk_gives_one_disk_surface_per_floe_and_one_line_per_contact(run_dir, tmp_path):
+    import pyvista as pv
+    render.export_vtk(run_dir, out_dir=tmp_path)
+    for kind in ("floe_disks", "boom_logs", "contacts", "boom"):
+        assert (tmp_path / f"{kind}.pvd").is_file()
+    disks = pv.read(tmp_path / "floe_disks_00002.vtp")
+    regions = disks.connectivity()["RegionId"]                 # closed surfaces, one per active floe
+    assert len(np.unique(regions)) == 3 and sorted(np.unique(disks["id"])) == [1, 2, 3]
+    for body in (1, 2, 3):                                     # each surface spans its floe's outer radius
+        p = disks.points[disks["id"] == body] - (X[body] + [0.02, 0, 0])
+        assert np.linalg.norm(p, axis=1).max() == pytest.approx(FR1 + FR2, rel=0.02)
+    logs = pv.read(tmp_path / "boom_logs_00002.vtp")
+    assert len(np.unique(logs.connectivity()["RegionId"])) == 1
+    lines = pv.read(tmp_path / "contacts_00002.vtp")           # a floe pair and the log on the barrier
+    assert lines.n_lines == 2 and list(lines["kind"]) == [0, 1]
+    assert lines["force"] == pytest.approx([2.0, 1.0]) and list(lines["i"]) == [1, 0] and list(lines["j"]) == [3, -5]
+    assert not (tmp_path / "contacts_00000.vtp").exists()      # a periodic snapshot holds no contacts
+    series = pv.get_reader(str(tmp_path / "contacts.pvd"))
+    assert series.time_values == [1.0, 2.0]
+
+
 @pytest.mark.parametrize("kwargs, field", [
     (dict(view="top"), "view"),
     (dict(color_by="temperature"), "color_by"),

@@ -91,7 +91,7 @@ def _render(args) -> int:
 
 
 def _export_vtk(args) -> int:
-    from .render import export_vtk
+    from .vtk_export import export_vtk
     print(export_vtk(args.run, args.out))
     return 0
 
@@ -227,7 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--movie", default=None, help="also write this .mp4")
     rd.add_argument("--label", action="append", help="only snapshots with this label, e.g. 'end of run'")
     rd.set_defaults(func=_render)
-    ev = sub.add_parser("export-vtk", help="ParaView time series (.vtp + run.pvd) of a run")
+    ev = sub.add_parser("export-vtk", help="ParaView time series of a run: floes as disks, logs as capsules, "
+                        "contacts as lines with their force (.vtp files, run.pvd and one .pvd per kind)")
     ev.add_argument("run", help="run folder (or its run.h5)")
     ev.add_argument("--out", default=None, help="folder (default RUN/vtk)")
     ev.set_defaults(func=_export_vtk)

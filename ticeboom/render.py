@@ -38,7 +38,6 @@ OpenGL library a picture raises RenderError naming the packages to install
 from __future__ import annotations
 
 import sys
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -399,59 +398,4 @@ def _movie_writer(movie, fps):
                               pixelformat="yuv420p", macro_block_size=1, quality=8)
 
 
-# ----------------------------------------------------------------------------- VTK export
-
-def _points(pv, x, arrays: dict):
-    mesh = pv.PolyData(np.asarray(x, float).reshape(-1, 3))
-    for k, v in arrays.items():
-        mesh.point_data[k] = np.asarray(v)
-    return mesh
-
-
-def _write_pvd(path: Path, entries) -> None:
-    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
-    col = ET.SubElement(root, "Collection")
-    for t, file in entries:
-        ET.SubElement(col, "DataSet", timestep=repr(float(t)), group="", part="0", file=file)
-    ET.indent(root)
-    ET.ElementTree(root).write(path, xml_declaration=True, encoding="utf-8")
-
-
-def export_vtk(run_dir_or_h5, out_dir=None) -> Path:
-    """Write the run for ParaView; return the path of run.pvd.
-
-    Per snapshot NNNNN: floes_NNNNN.vtp (points at the active floe centres [m];
-    point data: id (body index), normal, velocity [m/s], speed [m/s], R1, R2 [m],
-    height [m] and, for key snapshots with contacts, load [N]) and
-    boom_NNNNN.vtp (active log centres; axis, velocity, R1 = half-length,
-    R2 = radius [m]). Once: walls.vtp (walls_mesh). Collections: run.pvd
-    (the floe files, one DataSet per snapshot with its time [s]) and
-    boom.pvd (the log files). Default out_dir: <run dir>/vtk/.
-    """
-    pv = _pyvista()
-    h5 = run_h5_path(run_dir_or_h5)
-    out = Path(out_dir) if out_dir is not None else h5.parent / "vtk"
-    out.mkdir(parents=True, exist_ok=True)
-    floe_entries, boom_entries = [], []
-    with open_run(h5) as f:
-        scene = read_scene(f)
-        walls_mesh(scene).save(str(out / "walls.vtp"))
-        for name in select_snapshots(f):
-            snap = read_snapshot(f, name)
-            i = scene.floe_index[snap.active[scene.floe_index]]
-            arrays = dict(id=i.astype(np.int32), normal=snap.axis[i], velocity=snap.v[i],
-                          speed=np.linalg.norm(snap.v[i], axis=1), R1=scene.R1[i], R2=scene.R2[i],
-                          height=snap.x[i, 2])
-            if snap.load is not None:
-                arrays["load"] = snap.load[i]
-            file = f"floes_{snap.number:05d}.vtp"
-            _points(pv, snap.x[i], arrays).save(str(out / file))
-            floe_entries.append((snap.time, file))
-            b = scene.boom_index[snap.active[scene.boom_index]]
-            file = f"boom_{snap.number:05d}.vtp"
-            _points(pv, snap.x[b], dict(id=b.astype(np.int32), axis=snap.axis[b], velocity=snap.v[b],
-                                        R1=scene.R1[b], R2=scene.R2[b])).save(str(out / file))
-            boom_entries.append((snap.time, file))
-    _write_pvd(out / "run.pvd", floe_entries)
-    _write_pvd(out / "boom.pvd", boom_entries)
-    return out / "run.pvd"
+from .vtk_export import export_vtk  # noqa: E402,F401 - `ticeboom export-vtk`, also reachable as render.export_vtk
