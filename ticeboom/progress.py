@@ -2,8 +2,9 @@
 
 Progress is reported in simulated time [s] against the latest end of the
 run, with the phase, the active floes, the rate (simulated seconds per
-wall-clock second) and the time left at that rate (ETA, an upper bound: a
-run may stop earlier at a stopping rule). It goes to stderr:
+wall-clock second since the first report, which comes after the kernels
+compiled) and the time left at that rate (ETA, an upper bound: a run may
+stop earlier at a stopping rule). It goes to stderr:
 
 * on a terminal: a progress bar (rich, which Taichi installs), redrawn in place;
 * otherwise (a batch log, `ticeboom run ... > log.txt 2>&1`): one plain line
@@ -114,6 +115,8 @@ class Progress:
         """At simulated time t [s]; total_s: a new latest end [s] (a run's end moves when its phase changes)."""
         if not self.enabled:
             return
+        if not self.text:                      # the rate counts from the first report: after the kernels compiled
+            self.t0, self.wall0 = t, time.perf_counter()
         if total_s is not None:
             self.total = total_s
         self.text = self.line(t, phase, floes)
