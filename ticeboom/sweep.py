@@ -153,11 +153,15 @@ def _values(key: str, spec, src: str, integer: bool = False) -> list:
 
 def load_sweep(path, overrides: dict | None = None) -> Sweep:
     """Read and validate a sweep file and every case it makes; overrides
-    (`--set`) join the file's [set] for every run."""
-    path = Path(path)
+    (`--set`) join the file's [set] for every run. path: a file, or a
+    built-in sweep's name ("sweeps/quick_vw2", scenefile.resolve_scene)."""
+    from .scenefile import resolve_scene
     src = str(path)
-    if not path.is_file():
-        raise SceneError("sweep", src, "an existing .toml sweep file")
+    try:
+        path = resolve_scene(path)
+    except SceneError:
+        raise SceneError("sweep", src, "an existing .toml sweep file or a built-in sweep (`ticeboom scenes` "
+                         "lists them)") from None
     try:
         d = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
@@ -280,7 +284,8 @@ def collect(sweep: Sweep, out, outcome: dict[str, Outcome] | None = None) -> lis
             status = "not run" if not Path(t.out).exists() else "not finished"
             attempts = 0
         row = dict(run_id=t.run_id, **t.values, status=status, attempts=attempts)
-        row.update({k: v for k, v in (s or {}).items() if k not in row})   # (the summary's seed is the varied one)
+        row.update({k: v for k, v in (s or {}).items()          # (the summary's seed is the varied one;
+                    if k not in row and not isinstance(v, dict)})  # provenance stays in summary.json)
         rows.append(row)
     return rows
 
