@@ -114,7 +114,7 @@ def _layer_strength(args) -> int:
     for vw in args.vw:
         for seed in args.seeds:
             c = StrengthCase(vw=vw, cd=args.cd, width=args.width, length=args.length, edge_rule=args.edge_rule,
-                             drag_point=args.drag_point, tilt=args.tilt, heave=args.heave, seconds=args.seconds,
+                             ice_edge=args.ice_edge, ice_flat=args.ice_flat, drag_point=args.drag_point, tilt=args.tilt, heave=args.heave, seconds=args.seconds,
                              seed=seed)
             r = run_strength(c)
             rows.append(r.as_dict())
@@ -261,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--width", type=float, default=1.0, help="strip width [m] (default 1)")
     ls.add_argument("--length", type=float, default=4.0, help="layer length Lc [m] (default 4)")
     ls.add_argument("--edge-rule", default="both", choices=["both", "either"], help="where mu_e applies")
+    ls.add_argument("--ice-edge", type=float, default=0.9, help="ice edge friction mu_e (default 0.9, Table 3)")
+    ls.add_argument("--ice-flat", type=float, default=0.35, help="ice flat-surface friction mu_s (default 0.35, Table 3)")
     ls.add_argument("--drag-point", default="underside", choices=["centre", "underside"],
                     help="where a floe's Eq. 4 share acts (default underside)")
     ls.add_argument("--tilt", type=float, default=0.0, help="random initial tilt, standard deviation [rad]")

@@ -40,6 +40,8 @@ class StrengthCase:
     length: float = 4.0             # layer length Lc
     wall_friction: float = 0.0      # mu_w of the strip's walls and barrier
     edge_rule: str = "both"
+    ice_edge: float = 0.9           # mu_e (Table 3)
+    ice_flat: float = 0.35          # mu_s (Table 3)
     drag_point: str = "underside"
     tilt: float = 0.0
     heave: float = 0.0
@@ -104,7 +106,8 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     xb = case.length + 0.5
     sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()]),
                       numerics=Numerics(dt=case.dt))
-    add_paper_materials(sb, Friction(wall=case.wall_friction, barrier=case.wall_friction))
+    add_paper_materials(sb, Friction(ice_flat=case.ice_flat, ice_edge=case.ice_edge, wall=case.wall_friction,
+                                     barrier=case.wall_friction))
     sb.set_water(cd=case.cd, vw=case.vw, width=case.width, x_range=(0.0, xb + 0.5), drag_point=case.drag_point)
     sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
     sb.add_plane((0, case.width, 0), (0, -1, 0), "wall", name="wall_right")
