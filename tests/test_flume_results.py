@@ -101,3 +101,19 @@ def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_pa
     assert rc == 0 and "crrel_smooth_q053 seed 2, crrel_smooth_q053 seed 2 (boom.density=900)." in md
     assert "| changed |" in md and (tmp_path / "out" / "table5.csv").read_text().startswith(
         "discharge,walls,source,seed,changed,K1")
+
+
+def test_table4_error_line_compares_held_cases_with_the_experiments_beside_the_paper():
+    from ticeboom.table4 import error_lines, run_lines
+    run = dict(seed=1, dt_s=1e-3, boom_held=False, stop_reason="boom failed", floes_passed=170, floes_passed_under=170,
+               floes_passed_over=0, floes_fed=1600, phase1_length_m=17.2, H1_m=0.015, boom_force_N=9.9,
+               wall_force_N=7.6, H2_m=0.045, length_m=6.5)
+    ours = dict(source="ticeboom", discharge=0.043, walls="rough", dt=1e-3, boom_held="2/3", changed="",
+                F_boom=2.6 * 1.1, F_wall=9.2 * 0.8, runs=[run])
+    lines = error_lines([ours,
+                         dict(ours, F_boom=100.0, changed="water.drag_point=centre"),   # other physics: left out
+                         dict(ours, discharge=0.053, F_boom=100.0, boom_held="1/3")])   # held in a minority
+    # ticeboom: (10 % + 20 %) / 2; the paper's rough 0.043 row (3.8, 10.8 N against 2.6, 9.2 N): 32 %
+    assert lines[-1].endswith("(rough 0.043): ticeboom 15 %, the paper's simulations 32 % on the same cells.")
+    table = run_lines([ours])
+    assert table[-1].startswith("| 0.043 | rough | 0.001 | 1 | failed (boom failed) | 170 (170, 0) | 1600 | 17.20 |")

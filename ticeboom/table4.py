@@ -209,14 +209,15 @@ def _held_majority(r: dict) -> bool:
 
 def error_lines(rows: list[dict]) -> list[str]:
     """Mean |relative error| of F_boom and F_wall against the experiments over
-    the cases whose boom held in a majority of runs, for ticeboom (each runs
-    folder) and for the paper's simulations on the same cells."""
+    the cases whose boom held in a majority of runs, for ticeboom (the runs
+    with the scene files' physics, per time step) and for the paper's
+    simulations on the same cells."""
     out = []
     for dt in sorted({r["dt"] for r in rows if r["source"] == "ticeboom" and "dt" in r}):
         ours, paper, cases = [], [], []
         for r in rows:
-            if r["source"] != "ticeboom" or r.get("dt") != dt or not _held_majority(r):
-                continue
+            if r["source"] != "ticeboom" or r.get("dt") != dt or r.get("changed") or not _held_majority(r):
+                continue                          # runs that changed the physics are not the model's row
             exp = table4_row(r["discharge"], r["walls"], "experiment")
             sim = table4_row(r["discharge"], r["walls"], "paper_simulation")
             if exp is None or sim is None:
