@@ -240,8 +240,8 @@ def run_lines(rows: list[dict]) -> list[str]:
     over), the Phase 1 cover (floes fed, length) and the final values."""
     out = ["", "## Runs", "",
            "| Q (m^3/s) | walls | dt (s) | seed | outcome | passed (under, over) | Phase 1 floes | "
-           "Phase 1 length (m) | H1 (mm) | F_boom (N) | F_wall (N) | H2 (mm) | length (m) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "Phase 1 length (m) | H1 (mm) | F_boom (N) | F_wall (N) | H2 (mm) | length (m) | changed |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for s in sorted(r.get("runs", []), key=lambda s: s["seed"]):
             out.append("| " + " | ".join([
@@ -250,7 +250,7 @@ def run_lines(rows: list[dict]) -> list[str]:
                 f"{s['floes_passed']} ({s.get('floes_passed_under', '-')}, {s.get('floes_passed_over', '-')})",
                 str(s["floes_fed"]), f"{s['phase1_length_m']:.2f}", f"{1e3 * s['H1_m']:.1f}",
                 f"{s['boom_force_N']:.2f}", f"{s['wall_force_N']:.2f}", f"{1e3 * s['H2_m']:.1f}",
-                f"{s['length_m']:.2f}"]) + " |")
+                f"{s['length_m']:.2f}", str(r.get("changed", ""))]) + " |")
     return out
 
 
