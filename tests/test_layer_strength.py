@@ -24,3 +24,15 @@ def test_only_the_underside_drag_lets_an_overloaded_layer_raft():
     under = run_strength(StrengthCase(drag_point="underside", **kw))
     assert centre.off_layer == 0
     assert under.off_layer >= 3 and under.H > centre.H + 2e-3
+
+
+def test_the_command_line_leaves_unstated_options_at_the_strips_defaults():
+    from ticeboom.cli import build_parser, strength_cases
+    args = build_parser().parse_args(["layer-strength", "--vw", "0.2", "0.3", "--seeds", "1", "2"])
+    cases = strength_cases(args)
+    assert [(c.vw, c.seed) for c in cases] == [(0.2, 1), (0.2, 2), (0.3, 1), (0.3, 2)]
+    assert cases[0] == StrengthCase(vw=0.2, seed=1)
+    args = build_parser().parse_args(["layer-strength", "--vw", "0.2", "--kt-ratio", "0.3", "--dt", "5e-4",
+                                      "--edge-rule", "either"])
+    (c,) = strength_cases(args)
+    assert (c.kt_ratio, c.dt, c.edge_rule, c.ice_edge) == (0.3, 5e-4, "either", StrengthCase.ice_edge)

@@ -115,21 +115,27 @@ def _scale(args) -> int:
     return 0
 
 
+def strength_cases(args) -> list:
+    """The layer-strength cases of `ticeboom layer-strength` ARGS: one per
+    water speed and seed, each option not given at StrengthCase's default."""
+    from .flume.layer_strength import StrengthCase
+    opts = {k: getattr(args, k) for k in ("cd", "width", "length", "edge_rule", "ice_edge", "ice_flat", "kt_ratio",
+                                          "drag_point", "tilt", "heave", "seconds", "dt")}
+    opts = {k: v for k, v in opts.items() if v is not None}
+    return [StrengthCase(vw=vw, seed=seed, **opts) for vw in args.vw for seed in args.seeds]
+
+
 def _layer_strength(args) -> int:
     from . import init
-    from .flume.layer_strength import StrengthCase, run_strength
+    from .flume.layer_strength import run_strength
     init(args.arch, threads=args.threads or 1)
     rows = []
-    for vw in args.vw:
-        for seed in args.seeds:
-            c = StrengthCase(vw=vw, cd=args.cd, width=args.width, length=args.length, edge_rule=args.edge_rule,
-                             ice_edge=args.ice_edge, ice_flat=args.ice_flat, drag_point=args.drag_point, tilt=args.tilt, heave=args.heave, seconds=args.seconds,
-                             dt=args.dt, seed=seed)
-            r = run_strength(c)
-            rows.append(r.as_dict())
-            print(f"f = {c.load_per_width:6.2f} N/m (Vw {vw:.3f} m/s) seed {seed}: {r.off_layer:3d} of {r.floes} "
-                  f"floes off the layer ({r.above} above, {r.below} below), H {1000 * r.H:.1f} mm, "
-                  f"length {r.final_length:.2f} m", flush=True)
+    for c in strength_cases(args):
+        r = run_strength(c)
+        rows.append(r.as_dict())
+        print(f"f = {c.load_per_width:6.2f} N/m (Vw {c.vw:.3f} m/s) seed {c.seed}: {r.off_layer:3d} of {r.floes} "
+              f"floes off the layer ({r.above} above, {r.below} below), H {1000 * r.H:.1f} mm, "
+              f"length {r.final_length:.2f} m", flush=True)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(rows, indent=1))
@@ -266,18 +272,19 @@ def build_parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("layer-strength", help="the load per width at which a single layer of floes rafts "
                                                "(a strip pushed onto a barrier by Eq. 4)")
     ls.add_argument("--vw", type=float, nargs="+", required=True, help="water speeds [m/s] (load tau Lc per width)")
-    ls.add_argument("--cd", type=float, default=0.035, help="drag coefficient (default 0.035)")
-    ls.add_argument("--width", type=float, default=1.0, help="strip width [m] (default 1)")
-    ls.add_argument("--length", type=float, default=4.0, help="layer length Lc [m] (default 4)")
-    ls.add_argument("--edge-rule", default="both", choices=["both", "either"], help="where mu_e applies")
-    ls.add_argument("--ice-edge", type=float, default=0.9, help="ice edge friction mu_e (default 0.9, Table 3)")
-    ls.add_argument("--ice-flat", type=float, default=0.35, help="ice flat-surface friction mu_s (default 0.35, Table 3)")
-    ls.add_argument("--drag-point", default="underside", choices=["centre", "underside"],
-                    help="where a floe's Eq. 4 share acts (default underside)")
-    ls.add_argument("--tilt", type=float, default=0.0, help="random initial tilt, standard deviation [rad]")
-    ls.add_argument("--heave", type=float, default=0.0, help="random initial height offset, standard deviation [m]")
-    ls.add_argument("--seconds", type=float, default=30.0, help="simulated time [s] (default 30)")
-    ls.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001, Table 3)")
+    ls.add_argument("--cd", type=float, help="drag coefficient (default 0.035: rough 0.053, Phase 1)")
+    ls.add_argument("--width", type=float, help="strip width [m] (default 1)")
+    ls.add_argument("--length", type=float, help="layer length Lc [m] (default 4)")
+    ls.add_argument("--edge-rule", choices=["both", "either"], help="where mu_e applies (default: the scene files')")
+    ls.add_argument("--ice-edge", type=float, help="ice edge friction mu_e (default: Table 3)")
+    ls.add_argument("--ice-flat", type=float, help="ice flat-surface friction mu_s (default: Table 3)")
+    ls.add_argument("--kt-ratio", type=float, help="tangential stiffness k_t / k_n (default: Table 3)")
+    ls.add_argument("--drag-point", choices=["centre", "underside"],
+                    help="where a floe's Eq. 4 share acts (default: the scene files', underside)")
+    ls.add_argument("--tilt", type=float, help="random initial tilt, standard deviation [rad] (default 0)")
+    ls.add_argument("--heave", type=float, help="random initial height offset, standard deviation [m] (default 0)")
+    ls.add_argument("--seconds", type=float, help="simulated time [s] (default 30)")
+    ls.add_argument("--dt", type=float, help="time step [s] (default: Table 3)")
     ls.add_argument("--seeds", type=int, nargs="+", default=[1], help="seeds (default 1)")
     ls.add_argument("--out", default=None, help="write the results as JSON")
     _backend_args(ls, "CPU threads for Taichi (default 1)")

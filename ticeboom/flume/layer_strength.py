@@ -24,6 +24,7 @@ import numpy as np
 
 from ..engine.buoyancy_tables import draft_flat
 from ..model.builder import ContactParams, Numerics, SceneBuilder
+from .scenefile import Feed, Water
 from ..engine.kinds import EdgeRule
 from ..model.materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, Friction, add_paper_materials
 from .measure import probe_thickness
@@ -39,14 +40,15 @@ class StrengthCase:
     width: float = 1.0              # strip width
     length: float = 4.0             # layer length Lc
     wall_friction: float = 0.0      # mu_w of the strip's walls and barrier
-    edge_rule: str = "both"
-    ice_edge: float = 0.9           # mu_e (Table 3)
-    ice_flat: float = 0.35          # mu_s (Table 3)
-    drag_point: str = "underside"
+    edge_rule: str = ContactParams.edge_rule.name.lower()
+    ice_edge: float = Friction.ice_edge   # mu_e (Table 3)
+    ice_flat: float = Friction.ice_flat   # mu_s (Table 3)
+    kt_ratio: float = ContactParams.kt_ratio  # k_t / k_n (Table 3)
+    drag_point: str = Water.drag_point     # the scene files' default
     tilt: float = 0.0
     heave: float = 0.0
     seconds: float = 30.0
-    dt: float = 1e-3
+    dt: float = Numerics.dt
     seed: int = 1
 
     @property
@@ -84,7 +86,7 @@ def layer_positions(case: StrengthCase, rng) -> np.ndarray:
     """Floe centres (n, 2) [m]: hexagonal rows of pitch 146 mm upstream of
     the barrier at x = Lc + 0.5, jittered by a quarter of the gap."""
     rho = PAPER_R1 + PAPER_R2
-    pitch = 0.146
+    pitch = Feed.prefill_spacing
     jit = 0.25 * (pitch - 2 * rho)
     xb = case.length + 0.5
     rows, xr, k = [], xb - rho - jit - 1e-3, 0
@@ -104,7 +106,7 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     R1, R2 = PAPER_R1, PAPER_R2
     zc = draft_flat(R1, R2, RHO_ICE, RHO_WATER)
     xb = case.length + 0.5
-    sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()]),
+    sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()], kt_ratio=case.kt_ratio),
                       numerics=Numerics(dt=case.dt))
     add_paper_materials(sb, Friction(ice_flat=case.ice_flat, ice_edge=case.ice_edge, wall=case.wall_friction,
                                      barrier=case.wall_friction))

@@ -26,6 +26,7 @@ class CoverExtent:
         return max(0.0, self.head_x - self.edge_x)
 
 
+PROBE_DIAMETER = 0.03      # m: the paper's probes ("a 30-mm diameter probe")
 COVER_BIN = 0.25           # m: bin length of the cover extent at length_scale 1 (it scales with it)
 
 
@@ -129,7 +130,7 @@ def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iters: int) -> np.ndarray:
 
 
 def probe_thickness(x: np.ndarray, normal: np.ndarray, R1, R2, points: np.ndarray,
-                    probe_radius: float = 0.015, iters: int = 32) -> np.ndarray:
+                    probe_radius: float = 0.5 * PROBE_DIAMETER, iters: int = 32) -> np.ndarray:
     """Layer thickness [m] at horizontal points (p, 2) [m] of floes with
     centres x (k, 3) [m] and unit normals (k, 3), as the paper measured it:
     "a 30-mm diameter probe lowered from above and one raised from beneath"

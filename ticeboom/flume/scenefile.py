@@ -37,7 +37,12 @@ from pathlib import Path
 
 from ..errors import SceneError
 from ..model.floesizes import DISTRIBUTIONS, check_ice
-from ..model.materials import BOOM_DENSITY
+from ..engine.scene import ContactParams, Numerics, WaterParams
+from ..model.materials import BOOM_DENSITY, PAPER_R1, PAPER_R2, Friction
+from .measure import PROBE_DIAMETER
+
+PAPER_DIAMETER = 2 * (PAPER_R1 + PAPER_R2)   # m, d = 140 mm (Table 3)
+PAPER_THICKNESS = 2 * PAPER_R2              # m, h = 15 mm (Table 3)
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ class Channel:
     cover_upstream: float = 24.0          # Phase 1 ends when the cover reaches this far upstream of the boom
     walls: str = "rough"
     cylinder_spacing: float = 0.21        # 1.5 d
-    cylinder_diameter: float = 0.14       # the floe diameter
+    cylinder_diameter: float = PAPER_DIAMETER  # the floe diameter
     cylinder_top: float = 0.05            # above the water surface
 
 
@@ -63,7 +68,7 @@ class Water:
     cd2: float = 0.053
     vw2: float = 0.153
     area: str = "section"
-    section_length: float = 1.0
+    section_length: float = WaterParams.dx
     drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
 
 
@@ -71,8 +76,8 @@ class Water:
 class Ice:
     """Floes: disk-shaped, d = 140 mm, h = 15 mm (Table 3) [m], or a size
     distribution (ticeboom.model.floesizes; d15, d50, d85 = 0: not set)."""
-    diameter: float = 0.14
-    thickness: float = 0.015              # with "quantiles": the mean thickness
+    diameter: float = PAPER_DIAMETER
+    thickness: float = PAPER_THICKNESS    # with "quantiles": the mean thickness
     max_floes: int = 6000                 # size of the floe pool (the feed draws from it)
     distribution: str = "uniform"
     d15: float = 0.0                      # m, diameter quantiles ("quantiles")
@@ -93,19 +98,19 @@ class FrictionTable:
     closest points on a rim, the code default) or "either" (a rim of either
     floe: edge-on-face contacts, the rafting ones, get ice_edge too).
     """
-    ice_flat: float = 0.35
-    ice_edge: float = 0.9
-    boom: float = 0.9
+    ice_flat: float = Friction.ice_flat
+    ice_edge: float = Friction.ice_edge
+    boom: float = Friction.boom
     wall: float = -1.0
-    edge_rule: str = "both"
+    edge_rule: str = ContactParams.edge_rule.name.lower()
 
 
 @dataclass(frozen=True)
 class Contact:
     """Contact law of Eqs. 1-3 (Table 3): kn [N/m], eta [kg/s], kt_ratio = k_t / k_n [-]."""
-    kn: float = 2000.0
-    eta: float = 5.15
-    kt_ratio: float = 0.6
+    kn: float = ContactParams.kn
+    eta: float = ContactParams.eta
+    kt_ratio: float = ContactParams.kt_ratio
 
 
 @dataclass(frozen=True)
@@ -151,14 +156,14 @@ class Run:
 
 @dataclass(frozen=True)
 class NumericsTable:
-    dt: float = 1e-3
+    dt: float = Numerics.dt
     skin: float = 0.012                   # m: drifting ice moves 0.2 mm a step; a wide skin means few rebuilds
-    max_neighbours: int = 32
-    max_static_neighbours: int = 8        # static segments (wall cylinders, within reach) per body
+    max_neighbours: int = Numerics.max_neighbours
+    max_static_neighbours: int = Numerics.max_static_neighbours  # static segments (wall cylinders, within reach) per body
     threads: int = 0                      # 0: Taichi's default
     energy_tolerance: float = 0.05        # the run stops if the energy balance error exceeds this [-]
     check_dt: bool = True                 # refuse dt above the stability limit (false: stress tests only)
-    rotation: str = "walton_braun"        # rotational integrator: the paper's, or "exponential"
+    rotation: str = Numerics.rotation.name.lower()  # rotational integrator: the paper's, or "exponential"
     reuse_distance: float = 2e-5          # m: resting-pair shortcut (relative pose) (builder.Numerics; 0: off); docs/performance.md
 
 
@@ -167,7 +172,7 @@ class Output:
     series_interval: float = 0.1          # s between time-series rows
     snapshot_interval: float = 5.0        # s between body snapshots
     probes: int = 1000                    # thickness probe points
-    probe_diameter: float = 0.03          # m
+    probe_diameter: float = PROBE_DIAMETER  # m (the paper's)
     checkpoint_interval: float = 30.0     # s of simulated time between checkpoints (restart files)
 
 
