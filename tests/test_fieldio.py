@@ -6,7 +6,7 @@ import pytest
 import taichi as ti
 
 from ticeboom.engine.fieldio import FieldBlock
-from ticeboom.engine.solver import record_fields, slot_field
+from ticeboom.engine.fields import record_fields, slot_field
 
 
 def _fields():

@@ -36,12 +36,7 @@ def _run(fused: bool, steps: int, drag_point: str = "centre", **numerics):
 
 
 @pytest.mark.xdist_group("short_flumes")
-@pytest.mark.parametrize("drag_point", [
-    "centre",
-    pytest.param("underside", marks=pytest.mark.xfail(
-        strict=True, reason="known: the same trajectory and loads, but after 1,500 steps the host's "
-        "record (pair_force, pair_arm_a) of one touching pair is zero in the fused launch")),
-])
+@pytest.mark.parametrize("drag_point", ["centre", "underside"])
 def test_fused_steps_give_the_run_of_one_launch_per_step(drag_point):
     one = _run(False, 1500, drag_point)
     many = _run(True, 1500, drag_point)
@@ -320,3 +315,34 @@ def test_pool_threads_are_pinned_to_cores_of_their_own():
     assert {c[0] for c in got} == cores                      # one core each, every core once
     assert pinned("0", len(cores)) == []
     assert pinned("1", len(cores) - 1) == []
+
+
+@pytest.mark.xdist_group("short_flumes")
+def test_contacts_after_a_rebuild_on_the_last_step_are_those_of_the_current_lists():
+    # The host's record of each pair (force, overlap, arm) goes with its pair
+    # through a list rebuild: read after an advance whose last step rebuilt the
+    # lists, contacts() gives the pairs and forces of a run with a wider skin
+    # (other lists and rebuilds: the same trajectory to rounding, as the rim
+    # searches start from other warm starts).
+    def run(skin):
+        d = short_flume("rough")
+        d["water"]["drag_point"] = "underside"
+        d["numerics"]["skin"] = skin
+        sb, _ = build_flume(case_from_dict(d))
+        sim = sb.build()
+        try:
+            sim.set_water(cd=0.05, vw=0.4)
+            sim.advance(1499, loads=False)
+            before = sim.rebuild_count
+            sim.advance(1, loads=False)
+            c = sim.contacts()
+            order = np.lexsort((c["pair_j"], c["pair_i"]))
+            return sim.rebuild_count > before, {k: c[k][order] for k in ("pair_i", "pair_j", "pair_force", "pair_point")}
+        finally:
+            sim.release()
+    rebuilt, narrow = run(0.008)
+    _, wide = run(0.016)
+    assert rebuilt and len(narrow["pair_i"]) > 10
+    assert np.array_equal(narrow["pair_i"], wide["pair_i"]) and np.array_equal(narrow["pair_j"], wide["pair_j"])
+    assert np.allclose(narrow["pair_force"], wide["pair_force"], rtol=0, atol=1e-9)      # N
+    assert np.allclose(narrow["pair_point"], wide["pair_point"], rtol=0, atol=1e-9)      # m

@@ -36,3 +36,24 @@ def test_the_command_line_leaves_unstated_options_at_the_strips_defaults():
                                       "--edge-rule", "either"])
     (c,) = strength_cases(args)
     assert (c.kt_ratio, c.dt, c.edge_rule, c.ice_edge) == (0.3, 5e-4, "either", StrengthCase.ice_edge)
+
+
+def test_a_strip_of_model_ice_sizes_is_a_layer_of_several_sizes_at_their_own_drafts():
+    import warnings
+    case = StrengthCase(vw=0.1, width=0.5, length=0.6, seconds=0.5, dt=2.5e-4,
+                        ice=(("distribution", "crrel_model_ice"), ("classes", 4), ("thickness_classes", 1)))
+    fs = case.sizes()
+    assert len(fs.p) == 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = run_strength(case)
+    assert r.floes > 8 and r.off_layer == 0                        # each floe at its own floating height
+    assert r.H == pytest.approx(0.015, abs=1e-3)
+
+
+def test_a_bad_ice_key_of_the_strip_is_named():
+    from ticeboom import SceneError
+    with pytest.raises(SceneError, match="ice.colour"):
+        StrengthCase(vw=0.1, ice=(("colour", 1),)).sizes()
+    with pytest.raises(SceneError, match="ice.distribution"):
+        StrengthCase(vw=0.1, ice=(("distribution", "cubes"),)).sizes()

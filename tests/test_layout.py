@@ -1,4 +1,4 @@
-"""Memory layout of the engine's fields (solver.slot_field, solver.record_fields).
+"""Memory layout of the engine's fields (fields.slot_field, fields.record_fields).
 
 The layout enters no result (indexing, to_numpy and from_numpy are those of
 any field of the same shape); it decides what a step streams through the
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from ticeboom.engine.solver import record_fields, slot_field
+from ticeboom.engine.fields import record_fields, slot_field
 from ticeboom.model.packs import dense_pack
 
 

@@ -6,7 +6,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from ticeboom.io import render
+from ticeboom.io import output, render, render_meshes, vtk_export
 from ticeboom.model.builder import quaternion_from_z
 from ticeboom.errors import SceneError
 from ticeboom.io.output import SERIES, VECTORS, RunWriter
@@ -61,30 +61,30 @@ def run_dir(tmp_path_factory):
 
 def _scene(run_dir):
     with h5py.File(run_dir / "run.h5", "r") as f:
-        return render.read_scene(f)
+        return output.read_scene(f)
 
 
 def test_templates_are_closed_dilated_shapes_with_axis_along_x():
-    disk = render.disk_template(FR1, FR2)
+    disk = render_meshes.disk_template(FR1, FR2)
     assert disk.n_open_edges == 0
     b = disk.bounds
     assert b[1] - b[0] == pytest.approx(2 * FR2, rel=1e-6)                      # thickness along x
     assert b[3] - b[2] == pytest.approx(2 * (FR1 + FR2), rel=0.03)
     exact = 2 * np.pi * FR1 ** 2 * FR2 + np.pi ** 2 * FR1 * FR2 ** 2 + 4 / 3 * np.pi * FR2 ** 3
     assert disk.volume == pytest.approx(exact, rel=0.06)
-    cap = render.capsule_template(0.3, 0.03)
+    cap = render_meshes.capsule_template(0.3, 0.03)
     assert cap.n_open_edges == 0
     assert cap.bounds[1] - cap.bounds[0] == pytest.approx(2 * (0.3 + 0.03), rel=1e-6)
     assert cap.volume == pytest.approx(2 * np.pi * 0.03 ** 2 * 0.3 + 4 / 3 * np.pi * 0.03 ** 3, rel=0.06)
 
 
 def test_glyphs_follow_the_body_axis():
-    flat = render.glyph_mesh([[0, 0, 0]], [[0, 0, 1]], [FR1], [FR2], render.disk_template)
-    on_edge = render.glyph_mesh([[0, 0, 0]], [[1, 0, 0]], [FR1], [FR2], render.disk_template)
+    flat = render_meshes.glyph_mesh([[0, 0, 0]], [[0, 0, 1]], [FR1], [FR2], render_meshes.disk_template)
+    on_edge = render_meshes.glyph_mesh([[0, 0, 0]], [[1, 0, 0]], [FR1], [FR2], render_meshes.disk_template)
     assert flat.bounds[5] - flat.bounds[4] == pytest.approx(2 * FR2, rel=1e-6)
     assert on_edge.bounds[1] - on_edge.bounds[0] == pytest.approx(2 * FR2, rel=1e-6)
-    two_sizes = render.glyph_mesh([[0, 0, 0], [1, 0, 0]], [[0, 0, 1]] * 2, [FR1, 2 * FR1], [FR2, FR2],
-                                  render.disk_template, {"value": [1.0, 2.0]})
+    two_sizes = render_meshes.glyph_mesh([[0, 0, 0], [1, 0, 0]], [[0, 0, 1]] * 2, [FR1, 2 * FR1], [FR2, FR2],
+                                  render_meshes.disk_template, {"value": [1.0, 2.0]})
     assert set(np.unique(two_sizes["value"])) == {1.0, 2.0}
     assert two_sizes.bounds[3] == pytest.approx(2 * FR1 + FR2, rel=0.03)
 
@@ -92,7 +92,7 @@ def test_glyphs_follow_the_body_axis():
 def test_rotate_z_matches_builder_quaternions():
     axes = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0], [0.6, 0, 0.8], [0, 0, -1.0]])
     q = np.array([quaternion_from_z(a) for a in axes])
-    assert np.allclose(render.rotate_z(q), axes, atol=1e-12)
+    assert np.allclose(output.rotate_z(q), axes, atol=1e-12)
 
 
 @needs_gl
@@ -181,8 +181,8 @@ def test_load_colouring_falls_back_to_height_with_one_warning(run_dir, tmp_path,
 
 def test_contact_load_sums_force_magnitudes_per_body(run_dir):
     with h5py.File(run_dir / "run.h5", "r") as f:
-        snap = render.read_snapshot(f, "snapshots/00002")
-        assert render.read_snapshot(f, "snapshots/00000").load is None
+        snap = output.read_snapshot(f, "snapshots/00002")
+        assert output.read_snapshot(f, "snapshots/00000").load is None
     assert snap.load == pytest.approx([1.0, 2.0, 0.0, 2.0, 0.0])
 
 
@@ -196,7 +196,7 @@ def test_no_display_warnings_on_stderr(run_dir, tmp_path, capfd):
 
 def test_export_vtk_writes_a_collection_and_loadable_files(run_dir, tmp_path):
     import pyvista as pv
-    pvd = render.export_vtk(run_dir, out_dir=tmp_path)
+    pvd = vtk_export.export_vtk(run_dir, out_dir=tmp_path)
     assert pvd == tmp_path / "run.pvd"
     root = ET.parse(pvd).getroot()
     assert root.get("type") == "Collection"
@@ -219,7 +219,7 @@ def test_export_vtk_writes_a_collection_and_loadable_files(run_dir, tmp_path):
 
 def test_export_vtk_gives_one_disk_surface_per_floe_and_one_line_per_contact(run_dir, tmp_path):
     import pyvista as pv
-    render.export_vtk(run_dir, out_dir=tmp_path)
+    vtk_export.export_vtk(run_dir, out_dir=tmp_path)
     for kind in ("floe_disks", "boom_logs", "contacts", "boom"):
         assert (tmp_path / f"{kind}.pvd").is_file()
     disks = pv.read(tmp_path / "floe_disks_00002.vtp")
@@ -260,7 +260,7 @@ def test_missing_run_is_a_scene_error(tmp_path):
         render.render_run(tmp_path)
     assert e.value.field == "run"
     with pytest.raises(SceneError):
-        render.export_vtk(tmp_path / "nothing.h5")
+        vtk_export.export_vtk(tmp_path / "nothing.h5")
 
 
 def test_camera_override_and_cut_away_side(run_dir):

@@ -22,17 +22,8 @@ import ticeboom.tools.sweep
 from physics_helpers import tiny_flume_toml
 from ticeboom.cli import main
 from ticeboom.errors import SceneError
-from ticeboom.tools.sweep import (
-    cluster_client,
-    collect,
-    execute,
-    load_sweep,
-    prepare_workers,
-    run_id_of,
-    run_sweep,
-    summary_complete,
-    write_tables,
-)
+from ticeboom.tools.cluster import cluster_client, execute, prepare_workers, summary_complete
+from ticeboom.tools.sweep import collect, load_sweep, run_id_of, run_sweep, write_tables
 
 REPO = Path(__file__).resolve().parents[1]
 TEST_KILL_MARKER = ".ticeboom-test-kill-worker"
@@ -256,7 +247,7 @@ def test_ranges_nested_keys_and_run_ids(tmp_path):
 
 
 def test_set_and_run_folders_made_for_another_case(tmp_path):
-    from ticeboom.tools.sweep import CASE_RECORD, check_records
+    from ticeboom.tools.cluster import CASE_RECORD, check_records
     sw = load_sweep(_write(tmp_path), {"run.phase2_max": 0.5})
     assert sw.fixed == {"run.phase2_max": 0.5} and sw.tasks(tmp_path)[0].overrides["run.phase2_max"] == 0.5
     with pytest.raises(SceneError) as e:

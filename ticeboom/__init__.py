@@ -8,8 +8,8 @@ from .engine.kinds import BodyKind, EdgeRule, RotationScheme
 from .errors import ContactOverflowError, InstabilityError, SceneError, StabilityWarning, TiceboomError
 from .model.builder import ContactParams, Numerics, SceneBuilder, SceneData, stability_limit
 from .runtime import init
-from .version import __version__  # noqa: F401 (ticeboom.__version__)
+from .version import __version__
 
 __all__ = ["ContactParams", "Numerics", "SceneBuilder", "SceneData", "stability_limit", "BodyKind",
            "EdgeRule", "RotationScheme", "ContactOverflowError", "InstabilityError", "SceneError", "StabilityWarning",
-           "TiceboomError", "init"]
+           "TiceboomError", "init", "__version__"]

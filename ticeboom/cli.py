@@ -122,6 +122,9 @@ def strength_cases(args) -> list:
     opts = {k: getattr(args, k) for k in ("cd", "width", "length", "edge_rule", "ice_edge", "ice_flat", "kt_ratio",
                                           "drag_point", "tilt", "heave", "seconds", "dt")}
     opts = {k: v for k, v in opts.items() if v is not None}
+    if args.ice:
+        from .flume.scenefile import parse_overrides
+        opts["ice"] = tuple(parse_overrides(args.ice).items())
     return [StrengthCase(vw=vw, seed=seed, **opts) for vw in args.vw for seed in args.seeds]
 
 
@@ -285,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--heave", type=float, help="random initial height offset, standard deviation [m] (default 0)")
     ls.add_argument("--seconds", type=float, help="simulated time [s] (default 30)")
     ls.add_argument("--dt", type=float, help="time step [s] (default: Table 3)")
+    ls.add_argument("--ice", action="append", default=[], metavar="KEY=VALUE",
+                    help="an [ice] key of the scene file for the strip's floes (TOML value, repeatable), "
+                         "e.g. distribution='\"crrel_model_ice\"' (default: the paper's floes)")
     ls.add_argument("--seeds", type=int, nargs="+", default=[1], help="seeds (default 1)")
     ls.add_argument("--out", default=None, help="write the results as JSON")
     _backend_args(ls, "CPU threads for Taichi (default 1)")

@@ -22,7 +22,7 @@ from ..errors import OutputError
 from ..io.output import open_run
 from .paper_data import table4_row
 from ..flume.scenefile import load_case, scenes_dir
-from ..tools.sweep import summary_complete
+from ..tools.cluster import summary_complete
 
 COLUMNS = ["discharge", "walls", "source", "Cd1", "Cd2", "Vw1", "Vw2", "F_boom", "F_wall", "H1", "H2", "length",
            "replicates", "boom_held", "dt", "wall_time_s", "sim_time_s", "force_balance_error",
@@ -256,7 +256,7 @@ def run_lines(rows: list[dict]) -> list[str]:
 
 def tasks_of(scenes: Path, cases: list[str], seeds: list[int], root: Path, overrides: dict) -> list:
     """The (case, seed) runs as sweep tasks: RUNS/<case>/seed<k>/."""
-    from ..tools.sweep import Task
+    from ..tools.cluster import Task
     root = Path(root).resolve()
     return [Task(f"{name}/seed{seed}", str((scenes / f"{name}.toml").resolve()), str(root / name / f"seed{seed}"),
                  {**overrides, "seed": seed}, {"case": name, "seed": seed})
@@ -275,7 +275,7 @@ def check_cases_of(tasks):
 
 def main(args) -> int:
     from ..flume.scenefile import parse_overrides
-    from ..tools.sweep import check_records, cluster_client, execute, prepare_workers
+    from ..tools.cluster import check_records, cluster_client, execute, prepare_workers
     scenes = Path(args.scenes) if args.scenes else scenes_dir()
     cases = args.cases or sorted(p.stem for p in scenes.glob("crrel_*.toml"))
     over = parse_overrides(args.set)

@@ -196,6 +196,10 @@ class Fields:
         self.old_count = ti.field(i32, shape=n)
         self.old_j = slot_field(i32, (n, M))
         self.old_ft = S3((n, M))
+        # the last step's record of each pair (force, overlap, arm), carried
+        # with its pair through a rebuild so that Simulation.contacts reads
+        # the current lists' pairs (neighbours.build_lists)
+        self.old_force, self.old_delta, self.old_arm = S3((n, M)), slot_field(f64, (n, M)), S3(A)
         # per slot, the warm start of a disk pair's rim search (geometry.disk_disk_warm:
         # a rim direction (cos, sin); (0, 0): none), carried with the pair like
         # its history; none in a scene of spheres
@@ -224,6 +228,7 @@ class Fields:
         self.old_sid = slot_field(i32, (n, MS))
         self.old_sft = S3((n, MS))
         self.spair_force, self.spair_cp = S3((n, MS)), S3((n, MS))
+        self.old_sforce, self.old_scp, self.old_sdelta = S3((n, MS)), S3((n, MS)), slot_field(f64, (n, MS))
         self.plane_ft = S3((n, P))
         self.plane_delta = slot_field(f64, (n, P))
         self.plane_force, self.plane_cp = S3((n, P)), S3((n, P))
@@ -335,9 +340,11 @@ class Fields:
     # shares and counters), set at each launch, and the gather's moments and
     # ranges (body_lo), written and read within a step: not state, and shaped
     # by the thread count (team_split), so left out of full_state (a run
-    # resumes on another thread count)
+    # resumes on another thread count); and the rebuild's copies of the
+    # last step's records, written and read within a rebuild
     _SCRATCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
-                      "team_wait", "pair_arm_b", "pair_lever", "body_lo")
+                      "team_wait", "pair_arm_b", "pair_lever", "body_lo",
+                      "old_force", "old_delta", "old_arm", "old_sforce", "old_scp", "old_sdelta")
 
     def _reset_reuse(self):
         """No reusable pair geometry: every slot is evaluated at the next step."""

@@ -62,8 +62,11 @@ def save_old_lists(s: ti.template(), i):
     for k in range(s.pair_count[i]):
         s.old_j[i, k] = s.pair_j[i, k]
         s.old_ft[i, k] = s.pair_ft[i, k]
+        s.old_force[i, k] = s.pair_force[i, k]
+        s.old_delta[i, k] = s.pair_delta[i, k]
         if ti.static(not s.spheres_only):
             s.old_warm[i, k] = s.pair_warm[i, k]
+            s.old_arm[i, k] = s.pair_arm_a[i, k]
         if ti.static(s.contact_cache):
             s.old_pa[i, k] = s.pair_pa[i, k]
             s.old_pb[i, k] = s.pair_pb[i, k]
@@ -75,6 +78,9 @@ def save_old_lists(s: ti.template(), i):
     for k in range(s.spair_count[i]):
         s.old_sid[i, k] = s.spair_id[i, k]
         s.old_sft[i, k] = s.spair_ft[i, k]
+        s.old_sforce[i, k] = s.spair_force[i, k]
+        s.old_scp[i, k] = s.spair_cp[i, k]
+        s.old_sdelta[i, k] = s.spair_delta[i, k]
     s.rev_count[i] = 0
 
 
@@ -174,14 +180,23 @@ def build_lists(s: ti.template(), i, skin):
         while o < s.old_count[i] and s.old_j[i, o] < j:
             o += 1
         found = o < s.old_count[i] and s.old_j[i, o] == j
+        force = ti.math.vec3(0.0)              # the last step's record goes with its pair (a new one: apart)
+        delta = 0.0
         if found:
             ft = s.old_ft[i, o]
+            force = s.old_force[i, o]
+            delta = s.old_delta[i, o]
         s.pair_ft[i, k] = ft
+        s.pair_force[i, k] = force
+        s.pair_delta[i, k] = delta
         if ti.static(not s.spheres_only):            # the rim search's warm start goes with its pair
             warm = ti.math.vec2(0.0)          # (geometry.warm_none)
+            arm = ti.math.vec3(0.0)
             if found:
                 warm = s.old_warm[i, o]
+                arm = s.old_arm[i, o]
             s.pair_warm[i, k] = warm
+            s.pair_arm_a[i, k] = arm
         if ti.static(s.contact_cache):           # the resting-pair geometry goes with its pair
             s.pair_epa[i, k] = -1
             if found:
@@ -220,11 +235,20 @@ def build_lists(s: ti.template(), i, skin):
         for k in range(sc):
             g = s.spair_id[i, k]
             ft = ti.math.vec3(0.0)
+            f = ti.math.vec3(0.0)
+            cp = ti.math.vec3(0.0)
+            delta = 0.0
             while o < s.old_scount[i] and s.old_sid[i, o] < g:
                 o += 1
             if o < s.old_scount[i] and s.old_sid[i, o] == g:
                 ft = s.old_sft[i, o]
+                f = s.old_sforce[i, o]
+                cp = s.old_scp[i, o]
+                delta = s.old_sdelta[i, o]
             s.spair_ft[i, k] = ft
+            s.spair_force[i, k] = f
+            s.spair_cp[i, k] = cp
+            s.spair_delta[i, k] = delta
 
 
 @ti.func

@@ -21,15 +21,14 @@ from taichi.lang.field import Field
 
 from ..runtime import (cfg_optimization, fused_steps, serial_loads, serial_rebuild, set_cfg_optimization,
                        slot_buffers, team_steps)
-from .energy import Energy, EnergyReport  # noqa: F401 (EnergyReport: re-exported)
+from .energy import Energy
 from .feed import Feed
-from .fields import Fields, record_fields, slot_field  # noqa: F401 (record_fields, slot_field: re-exported)
+from .fields import Fields
 from .kinds import BodyKind, EdgeRule, RotationScheme
 from .readback import ReadBack
 from .rebuild import ListRebuild
 from .restart import Restart
 from .scene import SceneData
-from .status import StepStatus, launch_code, read_launch_code  # noqa: F401 (re-exported)
 from .step import Stepping
 from .team import TeamStep
 

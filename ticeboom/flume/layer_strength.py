@@ -9,7 +9,13 @@ reports how many floes left the layer's floating height by more than 4 mm
 (rafted on top or dived under), the probed thickness H (docs/physics.md,
 "Measurements") and the layer's final length.
 
-The layer starts at the floating height of a flat floe; `tilt` [rad] gives
+The floes are the paper's (d = 140 mm, h = 15 mm) or those of an `[ice]`
+table (`ice`: the scene file's keys, e.g. distribution = "crrel_model_ice";
+ticeboom.model.floesizes), each drawn from the size stream of the seed.
+Uniform floes lie in hexagonal rows of the prefill pitch; floes of several
+sizes in rows across the strip, each row as deep as its largest floe.
+
+Each floe starts at the floating height of its flat shape; `tilt` [rad] gives
 each floe a random initial tilt (normal deviation N(0, tilt) about a random
 horizontal axis) and `heave` [m] a random initial height offset N(0, heave),
 seeded: how strong the layer is against a given disturbance. Used to find
@@ -24,7 +30,8 @@ import numpy as np
 
 from ..engine.buoyancy_tables import draft_flat
 from ..model.builder import ContactParams, Numerics, SceneBuilder
-from .scenefile import Feed, Water
+from ..model.floesizes import FloeSizes, check_ice
+from .scenefile import Feed, Water, case_from_dict
 from ..engine.kinds import EdgeRule
 from ..model.materials import PAPER_R1, PAPER_R2, RHO_ICE, RHO_WATER, Friction, add_paper_materials
 from .measure import probe_thickness
@@ -50,6 +57,13 @@ class StrengthCase:
     seconds: float = 30.0
     dt: float = Numerics.dt
     seed: int = 1
+    ice: tuple = ()                 # ((key, value), ...) of an [ice] table (default: the paper's floes)
+
+    def sizes(self) -> FloeSizes:
+        """The floes' shape classes, the `ice` keys validated as a scene
+        file's [ice] table (SceneError naming ice.KEY, its value and what is allowed)."""
+        ice = case_from_dict({"name": "strip", "channel": {}, "water": {}, "ice": dict(self.ice)}).ice
+        return check_ice(ice)
 
     @property
     def tau(self) -> float:
@@ -82,11 +96,11 @@ class StrengthResult:
         return d
 
 
-def layer_positions(case: StrengthCase, rng) -> np.ndarray:
-    """Floe centres (n, 2) [m]: hexagonal rows of pitch 146 mm upstream of
-    the barrier at x = Lc + 0.5, jittered by a quarter of the gap."""
-    rho = PAPER_R1 + PAPER_R2
-    pitch = Feed.prefill_spacing
+def layer_positions(case: StrengthCase, rng, rho: float = PAPER_R1 + PAPER_R2) -> np.ndarray:
+    """Floe centres (n, 2) [m] of floes of radius rho: hexagonal rows of the
+    prefill pitch (146 mm for the paper's floes, in proportion for others)
+    upstream of the barrier at x = Lc + 0.5, jittered by a quarter of the gap."""
+    pitch = Feed.prefill_spacing * rho / (PAPER_R1 + PAPER_R2)
     jit = 0.25 * (pitch - 2 * rho)
     xb = case.length + 0.5
     rows, xr, k = [], xb - rho - jit - 1e-3, 0
@@ -99,13 +113,49 @@ def layer_positions(case: StrengthCase, rng) -> np.ndarray:
     return xy + rng.uniform(-jit, jit, xy.shape)
 
 
+def mixed_positions(case: StrengthCase, rho_of_class: np.ndarray, classes: np.ndarray, rng):
+    """Centres (n, 2) [m] and classes (n,) of floes of several radii: rows
+    across the strip from the barrier upstream, each floe 2 mm clear of the
+    last, each row as deep as its largest floe, jittered by 1 mm, taking the
+    drawn classes in turn until the layer is Lc long."""
+    gap, jit = 2e-3, 1e-3
+    xb = case.length + 0.5
+    out, cls, x_front, t = [], [], xb - gap, 0
+    while True:
+        y, row = gap, []
+        while t < len(classes):
+            r = rho_of_class[classes[t]]
+            if y + 2 * r + gap > case.width:
+                break
+            row.append((y + r, r, classes[t]))
+            y += 2 * r + gap
+            t += 1
+        if not row or t >= len(classes):
+            break
+        depth = 2 * max(r for _, r, _ in row)
+        if x_front - depth < xb - case.length:
+            break
+        for yc, r, c in row:
+            out.append((x_front - r, yc)), cls.append(c)
+        x_front -= depth + gap
+    xy = np.array(out) + rng.uniform(-jit, jit, (len(out), 2))
+    return xy, np.array(cls, int)
+
+
 def run_strength(case: StrengthCase) -> StrengthResult:
     """Build the strip, run it for case.seconds and measure the layer
     (Taichi must be initialised: ticeboom.init)."""
     rng = np.random.default_rng(case.seed)
-    R1, R2 = PAPER_R1, PAPER_R2
-    zc = draft_flat(R1, R2, RHO_ICE, RHO_WATER)
+    fs = case.sizes()
     xb = case.length + 0.5
+    if len(fs.p) == 1:
+        xy = layer_positions(case, rng, fs.R1[0] + fs.R2[0])
+        cls = np.zeros(len(xy), int)
+    else:
+        n_max = int(np.ceil(case.width * case.length / (np.pi * np.min(fs.R1 + fs.R2) ** 2)))
+        xy, cls = mixed_positions(case, fs.R1 + fs.R2, fs.draw_classes(n_max, case.seed), rng)
+    R1, R2 = fs.R1[cls], fs.R2[cls]
+    zc = np.array([draft_flat(a, b, RHO_ICE, RHO_WATER) for a, b in zip(fs.R1, fs.R2)])[cls]
     sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()], kt_ratio=case.kt_ratio),
                       numerics=Numerics(dt=case.dt))
     add_paper_materials(sb, Friction(ice_flat=case.ice_flat, ice_edge=case.ice_edge, wall=case.wall_friction,
@@ -115,7 +165,6 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     sb.add_plane((0, case.width, 0), (0, -1, 0), "wall", name="wall_right")
     sb.add_plane((0, 0, -0.18), (0, 0, 1), "bed", name="bed")
     sb.add_plane((xb, 0, 0), (-1, 0, 0), "barrier", name="barrier", depth=0.05)
-    xy = layer_positions(case, rng)
     n = len(xy)
     z = zc + case.heave * rng.standard_normal(n)
     ang = case.tilt * rng.standard_normal(n)
@@ -133,5 +182,5 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     return StrengthResult(case=case, floes=n, off_layer=int((np.abs(dz) > OFF_LAYER).sum()),
                           above=int((dz > OFF_LAYER).sum()), below=int((dz < -OFF_LAYER).sum()),
                           max_tilt=float(np.arccos(np.clip(np.abs(s["normal"][:, 2]), 0, 1)).max()),
-                          H=float(np.nanmean(H)), final_length=float(np.ptp(s["x"][:, 0]) + 2 * (R1 + R2)),
+                          H=float(np.nanmean(H)), final_length=float(np.ptp(s["x"][:, 0]) + 2 * np.max(R1 + R2)),
                           energy_balance_error=float(sim.energy().balance_error), wall_time=wall)

@@ -44,18 +44,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from .output import (  # noqa: F401 - the reader's names, also reachable as render.*
+from .output import (
     Scene,
     Snapshot,
-    contact_load,
     open_run,
     read_scene,
     read_snapshot,
-    rotate_z,
     run_h5_path,
     select_snapshots,
 )
-from .render_meshes import (  # noqa: F401 - the meshes, also reachable as render.*
+from .render_meshes import (
     _cylinder_mesh,
     _cylinders_in,
     _pyvista,
@@ -65,7 +63,6 @@ from .render_meshes import (  # noqa: F401 - the meshes, also reachable as rende
     disk_template,
     glyph_mesh,
     require_offscreen,
-    walls_mesh,
 )
 
 VIEWS = ("fig3", "plan", "side")
@@ -397,5 +394,3 @@ def _movie_writer(movie, fps):
     return imageio.get_writer(str(path), format="FFMPEG", mode="I", fps=fps, codec="libx264",
                               pixelformat="yuv420p", macro_block_size=1, quality=8)
 
-
-from .vtk_export import export_vtk  # noqa: E402,F401 - `ticeboom export-vtk`, also reachable as render.export_vtk

@@ -14,11 +14,15 @@ from dataclasses import replace
 import numpy as np
 
 from ..engine.kinds import BodyKind
-from ..engine.scene import ContactParams, Numerics, SceneData, WaterParams  # noqa: F401 (re-exported)
+from ..engine.scene import ContactParams, Numerics, SceneData, WaterParams
 from ..engine.shapes import capsule_mass_properties, disk_mass_properties
 from ..engine.solver import Simulation
 from ..errors import SceneError, StabilityWarning
 
+
+# the scene options are the engine's (ticeboom.engine.scene), offered here with the builder
+__all__ = ["SceneBuilder", "ContactParams", "Numerics", "SceneData", "WaterParams", "stability_limit",
+           "dense_pack_warning", "quaternion_from_z", "DENSE_PACK_FACTOR"]
 
 def _as_array(name, value, n, width=None, dtype=float):
     a = np.asarray(value, dtype=dtype)

@@ -50,8 +50,7 @@ from pathlib import Path
 import tomllib
 
 from ..errors import SceneError
-from .cluster import (  # noqa: F401 - CASE_RECORD and the runner also reachable as sweep.*
-    CASE_RECORD,
+from .cluster import (
     Outcome,
     Task,
     attempts_of,
