@@ -57,3 +57,10 @@ def test_a_bad_ice_key_of_the_strip_is_named():
         StrengthCase(vw=0.1, ice=(("colour", 1),)).sizes()
     with pytest.raises(SceneError, match="ice.distribution"):
         StrengthCase(vw=0.1, ice=(("distribution", "cubes"),)).sizes()
+
+
+def test_floes_of_one_diameter_and_two_thicknesses_keep_the_hexagonal_rows():
+    kw = dict(vw=0.1, width=0.5, length=0.6, seconds=0.5)
+    two = run_strength(StrengthCase(ice=(("distribution", "sizes"), ("sizes", [[0.14, 0.013], [0.14, 0.017]])), **kw))
+    one = run_strength(StrengthCase(**kw))
+    assert two.floes == one.floes and two.off_layer == 0

@@ -12,8 +12,9 @@ reports how many floes left the layer's floating height by more than 4 mm
 The floes are the paper's (d = 140 mm, h = 15 mm) or those of an `[ice]`
 table (`ice`: the scene file's keys, e.g. distribution = "crrel_model_ice";
 ticeboom.model.floesizes), each drawn from the size stream of the seed.
-Uniform floes lie in hexagonal rows of the prefill pitch; floes of several
-sizes in rows across the strip, each row as deep as its largest floe.
+Floes of one diameter lie in hexagonal rows of the prefill pitch; floes of
+several diameters in rows across the strip, each row as deep as its largest
+floe.
 
 Each floe starts at the floating height of its flat shape; `tilt` [rad] gives
 each floe a random initial tilt (normal deviation N(0, tilt) about a random
@@ -148,12 +149,13 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     rng = np.random.default_rng(case.seed)
     fs = case.sizes()
     xb = case.length + 0.5
-    if len(fs.p) == 1:
-        xy = layer_positions(case, rng, fs.R1[0] + fs.R2[0])
-        cls = np.zeros(len(xy), int)
+    rho = fs.R1 + fs.R2
+    if np.ptp(rho) == 0.0:                    # one diameter (thicknesses may differ): hexagonal rows
+        xy = layer_positions(case, rng, rho[0])
+        cls = fs.draw_classes(len(xy), case.seed)
     else:
-        n_max = int(np.ceil(case.width * case.length / (np.pi * np.min(fs.R1 + fs.R2) ** 2)))
-        xy, cls = mixed_positions(case, fs.R1 + fs.R2, fs.draw_classes(n_max, case.seed), rng)
+        n_max = int(np.ceil(case.width * case.length / (np.pi * np.min(rho) ** 2)))
+        xy, cls = mixed_positions(case, rho, fs.draw_classes(n_max, case.seed), rng)
     R1, R2 = fs.R1[cls], fs.R2[cls]
     zc = np.array([draft_flat(a, b, RHO_ICE, RHO_WATER) for a, b in zip(fs.R1, fs.R2)])[cls]
     sb = SceneBuilder(contact=ContactParams(edge_rule=EdgeRule[case.edge_rule.upper()], kt_ratio=case.kt_ratio),
