@@ -115,28 +115,28 @@ def layer_positions(case: StrengthCase, rng, rho: float = PAPER_R1 + PAPER_R2) -
 
 
 def mixed_positions(case: StrengthCase, rho_of_class: np.ndarray, classes: np.ndarray, rng):
-    """Centres (n, 2) [m] and classes (n,) of floes of several radii: rows
-    across the strip from the barrier upstream, each floe 2 mm clear of the
-    last, each row as deep as its largest floe, jittered by 1 mm, taking the
-    drawn classes in turn until the layer is Lc long."""
+    """Centres (n, 2) [m] and classes (n,) of floes of several radii: the
+    drawn classes sorted by size fill rows across the strip (each floe 2 mm
+    clear of the last, each row as deep as its largest floe), the rows in a
+    random order from the barrier upstream until the layer is Lc long,
+    jittered by 1 mm."""
     gap, jit = 2e-3, 1e-3
     xb = case.length + 0.5
-    out, cls, x_front, t = [], [], xb - gap, 0
-    while True:
-        y, row = gap, []
-        while t < len(classes):
-            r = rho_of_class[classes[t]]
-            if y + 2 * r + gap > case.width:
-                break
-            row.append((y + r, r, classes[t]))
-            y += 2 * r + gap
-            t += 1
-        if not row or t >= len(classes):
-            break
-        depth = 2 * max(r for _, r, _ in row)
+    order = classes[np.argsort(-rho_of_class[classes], kind="stable")]
+    rows, row, y = [], [], gap
+    for c in order:
+        r = rho_of_class[c]
+        if y + 2 * r + gap > case.width:
+            rows.append(row)
+            row, y = [], gap
+        row.append((y + r, r, c))
+        y += 2 * r + gap
+    out, cls, x_front = [], [], xb - gap
+    for k in rng.permutation(len(rows)):
+        depth = 2 * max(r for _, r, _ in rows[k])
         if x_front - depth < xb - case.length:
-            break
-        for yc, r, c in row:
+            continue
+        for yc, r, c in rows[k]:
             out.append((x_front - r, yc)), cls.append(c)
         x_front -= depth + gap
     xy = np.array(out) + rng.uniform(-jit, jit, (len(out), 2))
@@ -154,7 +154,7 @@ def run_strength(case: StrengthCase) -> StrengthResult:
         xy = layer_positions(case, rng, rho[0])
         cls = fs.draw_classes(len(xy), case.seed)
     else:
-        n_max = int(np.ceil(case.width * case.length / (np.pi * np.min(rho) ** 2)))
+        n_max = int(np.ceil(2 * case.width * case.length / (np.pi * np.mean(rho) ** 2)))
         xy, cls = mixed_positions(case, rho, fs.draw_classes(n_max, case.seed), rng)
     R1, R2 = fs.R1[cls], fs.R2[cls]
     zc = np.array([draft_flat(a, b, RHO_ICE, RHO_WATER) for a, b in zip(fs.R1, fs.R2)])[cls]
