@@ -32,18 +32,29 @@ def test_quantile_fit_reproduces_d15_d50_d85_within_the_class_quantisation(prese
     fit = TwoPieceLogNormal.through(v["d15"], v["d50"], v["d85"])
     for p, d in q.items():                               # the fit passes through all three
         assert fit.quantile(p) == pytest.approx(d, rel=1e-12)
+    ls = v["at_scale"]                                    # the sizes as Table 1 states them
     ice = case_from_dict({"ice": {"distribution": preset, "classes": 8, "thickness_classes": 1},
-                          "channel": {"width": 30.0, "depth": 2.0, "walls": "smooth"},
+                          "channel": {"width": 30.0, "depth": 2.0 * ls, "walls": "smooth"}, "length_scale": ls,
                           "feed": {"start": "feed"}, "numerics": {"check_dt": False}}).ice
-    sizes = floe_sizes(ice)
+    sizes = floe_sizes(ice, ls)
     levels = np.unique(sizes.d)
     assert len(levels) == 8 and levels.min() >= v["d15"] / 2 and levels.max() <= 2 * v["d85"]
     drawn = sizes.d[sizes.draw_classes(40_000, seed=1)]
     for p, d in q.items():
         k = int(np.searchsorted(levels, np.quantile(drawn, p, method="inverted_cdf")))
         assert levels[max(k - 1, 0)] <= d <= levels[min(k + 1, 7)], (p, d, levels)   # within a class of it
-    h = np.unique(floe_sizes(ice).h)
+    h = np.unique(floe_sizes(ice, ls).h)
     assert h == pytest.approx([v["thickness"] / np.sqrt(1 + v["thickness_cv"] ** 2)], rel=1e-12)   # the median
+
+
+def test_a_preset_holds_at_its_own_scale_and_scales_with_the_scene():
+    ice = case_from_dict({"ice": {"distribution": "missouri_river"}, "feed": {"start": "feed"}}).ice
+    model, river = floe_sizes(ice, 1.0), floe_sizes(ice, 25.0)       # the flume at 1:25 and the river
+    assert model.d * 25 == pytest.approx(river.d, rel=1e-12) and model.h * 25 == pytest.approx(river.h, rel=1e-12)
+    fit = TwoPieceLogNormal.through(1.0, 3.0, 7.0)
+    assert np.unique(river.d) == pytest.approx(fit.classes(8), rel=1e-12)
+    ice = case_from_dict({"ice": {"distribution": "crrel_model_ice"}, "feed": {"start": "feed"}}).ice
+    assert np.unique(floe_sizes(ice, 25.0).d) == pytest.approx(25 * np.unique(floe_sizes(ice, 1.0).d), rel=1e-12)
 
 
 def test_thickness_classes_have_the_mean_and_spread_of_the_log_normal():
@@ -193,7 +204,7 @@ def test_small_floe_pushed_against_a_big_one_overlaps_as_the_closed_form():
     ({"distribution": "sizes", "sizes": [[0.1, 0.2]]}, "ice.sizes"),           # thicker than wide
     ({"distribution": "sizes", "sizes": [[0.1, 0.01], [0.12, 0.01]], "weights": [1.0]}, "ice.weights"),
     ({"distribution": "sizes", "sizes": "big"}, "ice.sizes"),
-    ({"distribution": "missouri_river"}, "ice.distribution"),                  # floes thicker than the water
+    ({"distribution": "sizes", "sizes": [[1.0, 0.25]]}, "ice.distribution"),  # floes thicker than the water
 ])
 def test_bad_size_keys_name_the_key(ice, field):
     with pytest.raises(tb.SceneError) as e:

@@ -183,5 +183,6 @@ def test_a_scaled_run_is_the_model_run_in_other_units(tmp_path):
     assert len(snap_a[1]["contacts/static_id"]) > 0 and len(snap_a[2]["contacts/pair_i"]) > 0  # barrier; a log
     assert s25["stop_reason"] == s1["stop_reason"]
     for k, e in (("boom_force_N", 3), ("wall_force_N", 3), ("barrier_force_N", 3), ("under_ice_drag_N", 3),
+                 ("boom_force_per_width_N_m", 2), ("wall_force_per_width_N_m", 2), ("width_m", 1),
                  ("boom_heave_m", 1), ("H1_m", 1), ("H2_m", 1), ("length_m", 1)):
         _similar(s1[k], s25[k], e, k)

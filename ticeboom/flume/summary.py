@@ -11,6 +11,8 @@ rows) and boom_heave_max_m (over Phase 2) the rise of the boom logs above
 their floating rest height. floe_sizes is the size distribution of the
 floes: its name and each shape class's diameter d_m and thickness h_m
 [m], probability, and floes in the pool and fed (floesizes.FloeSizes.report).
+boom_force_per_width_N_m and wall_force_per_width_N_m are those forces over
+the channel width width_m [N/m], the loads a boom designer scales.
 """
 from __future__ import annotations
 
@@ -44,7 +46,8 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
         scene=c.name, seed=c.seed, walls=c.channel.walls,
         cd1=c.water.cd1, vw1_m_s=c.water.vw1, cd2=c.water.cd2, vw2_m_s=c.water.vw2,
         boom_force_N=boom, wall_force_N=wall, barrier_force_N=barrier, bed_inlet_force_N=other,
-        under_ice_drag_N=drag,
+        under_ice_drag_N=drag, width_m=c.channel.width,
+        boom_force_per_width_N_m=boom / c.channel.width, wall_force_per_width_N_m=wall / c.channel.width,
         force_balance_error=abs(boom + wall + barrier + other - drag) / abs(drag) if drag else float("nan"),
         forces_averaged_over_s=float(t[-1] - t[last][0] + c.output.series_interval),
         H1_m=st.H1, H2_m=H2, H1_probe_hits=st.H1_points, H2_probe_hits=int(np.isfinite(probes["thickness"]).sum()),

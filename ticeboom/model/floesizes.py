@@ -10,7 +10,13 @@ h = 2 R2 [m]. `ice.distribution` sets the floes' (d, h):
     "sizes"            the classes ice.sizes = [[d, h], ...], drawn with the probabilities ice.weights
     "crrel_model_ice"  "quantiles" with Table 1's model ice: D15/D50/D85 = 75/135/185 mm, mean
                        thickness 15 mm, thickness CV 0.05 (assumed: the paper says "fairly uniform")
-    "missouri_river"   "quantiles" with Table 1's Missouri River prototype: 1/3/7 m, 0.25 m, CV 0.05
+    "missouri_river"   "quantiles" with Table 1's Missouri River ice: 1/3/7 m, 0.25 m, CV 0.05 in a
+                       scene of length_scale 25 (the river), 40/120/280 mm and 10 mm at length_scale 1
+
+A preset's sizes are stated at its own length scale (`at_scale`: 1 for the
+model ice, 25 for the river's) and multiplied by length_scale / at_scale,
+so a scene of length_scale 25 (the flume's prototype) gets the river's ice
+as measured and one of length_scale 1 gets it at the flume's 1:25.
 
 The diameter fit is a two-piece log-normal: ln d = ln D50 + z s, z a
 standard normal deviate, with s = s_lo = ln(D50/D15)/z85 below the median
@@ -53,8 +59,11 @@ SIZE_STREAM = 0x51_2E5                    # the size draws' own random stream (w
 MAX_CLASSES = 64                          # shape classes (buoyancy tables) at most
 DISTRIBUTIONS = ("uniform", "quantiles", "sizes", "crrel_model_ice", "missouri_river")
 # Table 1 of the paper; the thickness CV is assumed (docs/physics.md, "Parameters the paper does not give")
-PRESETS = {"crrel_model_ice": dict(d15=0.075, d50=0.135, d85=0.185, thickness=0.015, thickness_cv=0.05),
-           "missouri_river": dict(d15=1.0, d50=3.0, d85=7.0, thickness=0.25, thickness_cv=0.05)}
+# at_scale: the scene length_scale at which these sizes hold (the model ice in the flume, the river's
+# ice at the flume's prototype scale 1:25)
+PRESETS = {"crrel_model_ice": dict(d15=0.075, d50=0.135, d85=0.185, thickness=0.015, thickness_cv=0.05,
+                                   at_scale=1.0),
+           "missouri_river": dict(d15=1.0, d50=3.0, d85=7.0, thickness=0.25, thickness_cv=0.05, at_scale=25.0)}
 # the [ice] keys each distribution reads (max_floes and distribution always)
 KEYS = {"uniform": ("diameter", "thickness"),
         "quantiles": ("d15", "d50", "d85", "thickness", "thickness_cv", "classes", "thickness_classes"),
@@ -140,7 +149,8 @@ class FloeSizes:
 
 def floe_sizes(ice, length_scale: float = 1.0) -> FloeSizes:
     """The shape classes of an `[ice]` table (scenefile.Ice, validated) of a
-    scene of this length_scale (a preset's sizes are multiplied by it)."""
+    scene of this length_scale (a preset's sizes are multiplied by
+    length_scale / its at_scale)."""
     name = ice.distribution
     if name == "uniform":
         return FloeSizes(name, np.array([ice.diameter]), np.array([ice.thickness]), np.ones(1))
@@ -148,8 +158,10 @@ def floe_sizes(ice, length_scale: float = 1.0) -> FloeSizes:
         dh = np.array(ice.sizes, float).reshape(-1, 2)
         w = np.array(ice.weights, float) if ice.weights else np.ones(len(dh))
         return FloeSizes(name, dh[:, 0], dh[:, 1], w / w.sum())
-    v, ls = PRESETS.get(name), length_scale
-    if v is None:
+    v = PRESETS.get(name)
+    if v is not None:
+        ls = length_scale / v["at_scale"]
+    else:
         v, ls = dict(d15=ice.d15, d50=ice.d50, d85=ice.d85, thickness=ice.thickness, thickness_cv=ice.thickness_cv), 1.0
     d = TwoPieceLogNormal.through(v["d15"] * ls, v["d50"] * ls, v["d85"] * ls).classes(ice.classes)
     h = TwoPieceLogNormal.of_mean(v["thickness"] * ls, v["thickness_cv"]).classes(ice.thickness_classes)
@@ -196,9 +208,11 @@ def check_ice(ice, source=None, length_scale: float = 1.0):
 
 
 def _at_default(f, value, length_scale: float) -> bool:
-    """Is value field f's default, a length's (diameter, thickness) scaled by length_scale?"""
+    """Is value field f's default? A length's (diameter, thickness) counts as
+    at its default unscaled (the key not written) or scaled by length_scale
+    (as `ticeboom scale` writes it)."""
     if f.name in ("diameter", "thickness"):
-        return math.isclose(value, f.default * length_scale, rel_tol=1e-9)
+        return any(math.isclose(value, f.default * k, rel_tol=1e-9) for k in (1.0, length_scale))
     return value == f.default
 
 
