@@ -1,5 +1,5 @@
-"""`ticeboom bench`, the LAMMPS reference writer and the stability bisection
-(issue 7). Light: one small bench run in subprocesses, one tiny in-process scene."""
+"""`ticeboom bench`, the LAMMPS reference writer and the stability bisection.
+Light: one small bench run in subprocesses, one tiny in-process scene."""
 import json
 import math
 import re

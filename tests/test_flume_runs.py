@@ -145,7 +145,7 @@ def test_an_interrupted_run_still_writes_its_outputs(tmp_path, monkeypatch):
 @pytest.mark.slow
 @pytest.mark.xdist_group("short_flumes")   # one worker computes the three flumes once
 def test_frictionless_walls_boom_carries_all_the_drag_and_f_star_is_x_star(short_runs, tmp_path):
-    """Issue 5: with frictionless plane walls nothing but the boom can hold
+    """With frictionless plane walls nothing but the boom can hold
     the cover, so the force through it grows linearly, f* = x*."""
     from ticeboom.analysis.jamtheory import analyze_run, equilibrium_snapshot, section_force
     s, d = short_runs["frictionless"]

@@ -1,4 +1,4 @@
-"""Reliability (issue 8): validated scene files, crash-safe output, exact
+"""Reliability: validated scene files, crash-safe output, exact
 restart, determinism across runs and thread counts, the instability guard,
 and clear errors about the output folder."""
 import json

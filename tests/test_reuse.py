@@ -1,4 +1,4 @@
-"""The resting-pair shortcut (Numerics.reuse_distance, issue 7): a disk-disk
+"""The resting-pair shortcut (Numerics.reuse_distance): a disk-disk
 pair keeps its closest points, carried with both bodies, while the pose of
 one body relative to the other has moved its core by less than
 reuse_distance since they were computed."""

@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask (issue 9): sweep files, a local cluster of two
+"""Parameter sweeps on Dask: sweep files, a local cluster of two
 worker processes, skipping finished runs, retrying a killed worker's run,
 results independent of where a run ran, table4 through the same machinery,
 and a clear error for a missing GPU backend.

@@ -1,4 +1,4 @@
-"""Run time against error (issue 7): the Pareto table of the numerical options.
+"""Run time against error: the Pareto table of the numerical options.
 
 Input: sweep folders (ticeboom sweep, scenes/sweeps/pareto_*.toml) of one
 short flume, each option run with several seeds. A granular flume is chaotic:
@@ -188,7 +188,7 @@ def write(rows: list[dict], out: Path, command: str,
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     head = ["options", "seeds", "held", "run time (s)", "time / ref"] + \
         [f"{n} (diff ± se, %)" for _, n in QUANTITIES] + ["energy error", "Pareto"]
-    lines = ["# Run time against error (issue 7)", "",
+    lines = ["# Run time against error", "",
              f"Produced by `{command}`. Means over the seeds; differences from the dt = 0.25 ms reference "
              "ensemble, ± the standard error of the difference (a difference within about two of them is "
              "not resolved by this many seeds). Run time: " + time_note, "",

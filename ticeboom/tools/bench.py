@@ -1,5 +1,5 @@
 """`ticeboom bench`: floe-steps per second on a dense settled pack, against
-LAMMPS on the same sphere pack (issue 7).
+LAMMPS on the same sphere pack.
 
 Each (kind, size, threads) case runs in its own process, because Taichi's
 thread count is fixed at ti.init. A case: build (field allocation and the

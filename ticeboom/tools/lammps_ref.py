@@ -1,4 +1,4 @@
-"""LAMMPS reference for the sphere-mode benchmark (issue 7).
+"""LAMMPS reference for the sphere-mode benchmark.
 
 Writes a LAMMPS data file and input script for exactly the pack of
 ``ticeboom.model.packs.dense_pack(n, sphere=True)`` (positions, diameters, masses

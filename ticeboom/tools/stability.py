@@ -1,4 +1,4 @@
-"""Stability stress (issue 7): the largest stable time step per scene kind.
+"""Stability stress: the largest stable time step per scene kind.
 
 For each small scene the largest dt is bisected (geometrically) for which a
 fixed simulated time runs without the InstabilityError guard firing and with
