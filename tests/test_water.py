@@ -126,6 +126,24 @@ def test_visibility_rule_and_section_total():
         assert np.allclose(fx[vis == 1], fx[0])
 
 
+def test_unequal_floes_share_the_section_drag_by_planar_area():
+    # Floes of two sizes side by side in one section: each visible floe's share of
+    # Eq. 4 is its planar area over the visible area, and the shares sum to Eq. 4.
+    cd, vw = 0.05, 0.15
+    D = 0.5 * 1.95 * 1.0 * cd * 1000.0 * vw**2
+    sb = water_builder(cd=cd, vw=vw, x_range=(0.0, 1.0))
+    r1 = np.array([R1, 2.5 * R1, R1, 2.5 * R1])
+    x = [[0.15, 0.3, ZC], [0.6, 0.4, ZC], [0.15, 1.2, ZC], [0.6, 1.4, ZC]]
+    sb.add_floes(x, r1, R2)
+    sim = sb.build()
+    sim.advance(2, loads=False)
+    assert sim.body_vis.to_numpy()[:4].all()
+    fx = sim.body_f_static.to_numpy()[:4, 0]
+    a = np.pi * (r1 + R2) ** 2
+    assert fx.sum() == pytest.approx(D, rel=1e-3)                  # mean ice velocity ~0 after one step
+    assert fx / fx.sum() == pytest.approx(a / a.sum(), rel=1e-6)
+
+
 @pytest.mark.parametrize("flip", [False, True])
 def test_eq4_share_at_the_underside_carries_its_moment(flip):
     # water.drag_point = "underside": the share F = (Fx, 0, 0) acts at r = -R2 n_up from the

@@ -133,6 +133,10 @@ class Simulation(Fields, Stepping, TeamStep, ListRebuild, Feed, Restart, ReadBac
         self.has_buoyancy = bool(w is not None and w.buoyancy)
         self.covered_area = bool(w is not None and w.area == "covered")
         self.drag_underside = bool(w is not None and w.drag_point == "underside")
+        # every floe of one planar size: Eq. 4's share by area is exactly 1 / (visible floes)
+        disks = np.asarray(scene.kind) == BodyKind.DISK
+        radii = (np.asarray(scene.R1) + np.asarray(scene.R2))[disks]
+        self.equal_floes = bool(radii.size == 0 or np.all(radii == radii[0]))
         self.n_sections = max(1, int(np.ceil((w.x_range[1] - w.x_range[0]) / w.dx))) if w else 1
         self._tables = self._buoyancy_tables() if self.has_buoyancy else []
         self.domain_lo = tuple(float(v) for v in scene.domain_lo)

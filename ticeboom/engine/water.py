@@ -169,14 +169,20 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
                 area = ti.min(area, ti.cast(s.sec_area[prev, k_old], ti.f64) / s.sec_fix_a[None])
             rel = s.vw[None] - vx
             dx = 0.5 * area * cd * rho_w * rel * ti.abs(rel)                # Eq. 4
-            f[0] += dx / nv
+            # the share: the shear acts per unit area, so each visible floe takes
+            # its planar area's part (exactly 1 / nv for equal floes, the paper's)
+            share = dx / nv
+            if ti.static(not s.equal_floes):
+                a_i = ti.cast(ti.cast(math.pi * R * R * s.sec_fix_a[None], ti.i64), ti.f64)
+                share = dx * a_i / ti.cast(s.sec_area[prev, k_old], ti.f64)
+            f[0] += share
             if ti.static(s.drag_underside):
                 # the shear acts on the lower face: R2 below the centre along
                 # the upward normal, so it carries the moment r x F
                 up = n
                 if n[2] < 0.0:
                     up = -n
-                t += (-s.body_R2[i] * up).cross(vec3(dx / nv, 0.0, 0.0))
+                t += (-s.body_R2[i] * up).cross(vec3(share, 0.0, 0.0))
     # Eq. 5: cross-stream and vertical drag against still water, scaled by the
     # submerged fraction (a floe above the water feels none). A boom log
     # (segment) uses its side area 2 (L + r) x 2 r and no rotational drag.
