@@ -161,3 +161,29 @@ def test_random_feed_entries_are_seeded_inside_the_width_and_clear_of_each_other
                                         1)[:, 1] for s in range(400)])
     assert abs(ys.mean() - 0.975) < 0.06 and ys.min() < 0.2 and ys.max() > 1.75   # uniform, not on lanes
     assert len(random_entries(np.random.default_rng(1), near, 0.3, 0.075, 1.875, 0.15, 0)) == 0
+
+
+def test_river_scene_is_the_flume_case_at_prototype_scale_with_river_ice():
+    # scenes/missouri_boom.toml: the Froude image (lambda = 25) of crrel_rough_q043 but for
+    # what its comments list: Missouri River ice, cylinders of its D50, Eq. 4 on the
+    # covered area, its time step, the pool size and mu_w stated (the rough-wall default)
+    from ticeboom.flume.scaling import scale_case
+    from ticeboom.flume.scenefile import case_to_dict
+    from ticeboom.model.floesizes import floe_sizes
+    river = case_to_dict(load_case(SCENES / "missouri_boom.toml"))
+    image = case_to_dict(scale_case(load_case(SCENES / "crrel_rough_q043.toml"), 25.0))
+    differs = {("channel", "cylinder_diameter"), ("channel", "cylinder_spacing"), ("water", "area"),
+               ("numerics", "dt"), ("ice", "distribution"), ("ice", "max_floes"), ("friction", "wall")}
+    for sec, tab in image.items():
+        if not isinstance(tab, dict):
+            continue
+        for k, v in tab.items():
+            if (sec, k) in differs or sec == "ice" and k in ("diameter", "thickness"):
+                continue
+            assert river[sec][k] == (pytest.approx(v, rel=1e-9) if isinstance(v, float) else v), (sec, k)
+    assert river["length_scale"] == 25.0 and river["ice"]["distribution"] == "missouri_river"
+    assert river["friction"]["wall"] == 1.0 and image["friction"]["wall"] < 0       # the rough-wall default, stated
+    c = load_case(SCENES / "missouri_boom.toml")
+    d = floe_sizes(c.ice, c.length_scale).d
+    assert np.median(np.unique(d)) == pytest.approx(3.0, rel=0.15)                   # Table 1: D50 = 3 m
+    assert river["channel"]["cylinder_diameter"] == 3.0 and river["channel"]["cylinder_spacing"] == 4.5

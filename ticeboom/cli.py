@@ -138,7 +138,9 @@ def _layer_strength(args) -> int:
         rows.append(r.as_dict())
         print(f"f = {c.load_per_width:6.2f} N/m (Vw {c.vw:.3f} m/s) seed {c.seed}: {r.off_layer:3d} of {r.floes} "
               f"floes off the layer ({r.above} above, {r.below} below), H {1000 * r.H:.1f} mm, "
-              f"length {r.final_length:.2f} m", flush=True)
+              f"length {r.final_length:.2f} m" + ("; off the layer by diameter (mm): " + ", ".join(
+                  f"{1000 * d:.0f}: {k}" for d, k in r.off_layer_diameters) if len(c.sizes().d) > 1 and
+                  r.off_layer_diameters else ""), flush=True)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(rows, indent=1))

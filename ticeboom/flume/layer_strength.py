@@ -89,6 +89,7 @@ class StrengthResult:
     final_length: float             # layer length at the end [m]
     energy_balance_error: float
     wall_time: float                # [s]
+    off_layer_diameters: tuple = ()  # (d [m], floes of that diameter off the layer), by diameter
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -181,8 +182,10 @@ def run_strength(case: StrengthCase) -> StrengthResult:
     dz = s["x"][:, 2] - zc
     pts = np.c_[rng.uniform(xb - 0.9 * case.length, xb - 0.1, 500), rng.uniform(0.02, case.width - 0.02, 500)]
     H = probe_thickness(s["x"], s["normal"], R1, R2, pts)
+    d_off, k_off = np.unique(np.round(2 * (R1 + R2)[np.abs(dz) > OFF_LAYER], 6), return_counts=True)
     return StrengthResult(case=case, floes=n, off_layer=int((np.abs(dz) > OFF_LAYER).sum()),
                           above=int((dz > OFF_LAYER).sum()), below=int((dz < -OFF_LAYER).sum()),
                           max_tilt=float(np.arccos(np.clip(np.abs(s["normal"][:, 2]), 0, 1)).max()),
                           H=float(np.nanmean(H)), final_length=float(np.ptp(s["x"][:, 0]) + 2 * np.max(R1 + R2)),
-                          energy_balance_error=float(sim.energy().balance_error), wall_time=wall)
+                          energy_balance_error=float(sim.energy().balance_error), wall_time=wall,
+                          off_layer_diameters=tuple((float(a), int(b)) for a, b in zip(d_off, k_off)))
