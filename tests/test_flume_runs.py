@@ -52,6 +52,14 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
     need = {"boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
             "energy_balance_error", "sim_time_s", "wall_time_s", "steps", "dt_s"}
     assert need <= set(json.loads((d_rough / "summary.json").read_text()))
+    # the wall time booked by stage: the stages a held run goes through, the simulated
+    # time of its intervals, and no more wall time than the run took
+    from ticeboom.flume.run import STAGES
+    by = rough["wall_time_by_stage_s"]
+    assert {"first_interval", "settle", "phase2_moving", "phase2_at_rest"} <= set(by) <= set(STAGES), by
+    assert sum(v["simulated_s"] for v in by.values()) == pytest.approx(rough["sim_time_s"], abs=1e-6)
+    assert 0 < sum(v["engine_s"] + v["driver_s"] for v in by.values()) <= rough["wall_time_s"]
+    assert all(v["sim_s_per_s"] > 0 for v in by.values())
     assert (d_rough / "forces.png").stat().st_size > 10_000
     from ticeboom.io.render_meshes import offscreen_unavailable
     if offscreen_unavailable() is None:                                   # a machine that can draw

@@ -54,7 +54,7 @@ def assert_same_run(a: Path, b: Path):
         assert np.array_equal(ta[k], tb[k], equal_nan=True), k
     ja, jb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     for k in ja:
-        if k not in ("wall_time_s", "max_neighbours", "provenance"):   # pair slots do not enter the physics
+        if k not in ("wall_time_s", "wall_time_by_stage_s", "max_neighbours", "provenance"):   # slots: no physics
             assert ja[k] == jb[k] or (ja[k] != ja[k] and jb[k] != jb[k]), k
 
 
@@ -305,7 +305,7 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
     monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)") and first["steps"] >= 1000   # 1800 when written
-    from ticeboom.flume.run import with_saved_slots
+    from ticeboom.flume.checkpoint import with_saved_slots
     from ticeboom.flume.scenefile import load_case
     assert with_saved_slots(load_case(p, {"numerics.max_neighbours": 24}), out).numerics.max_neighbours == 32
     run_scene_file(p, out, {"numerics.max_neighbours": 40}, progress=False, render_final=False, resume=True)
@@ -389,7 +389,7 @@ def test_a_resume_keeps_the_slots_the_run_grew_to(tmp_path):
     """A run that grew its pair slots (48) and stopped at its wall limit
     resumes from the same command (the scene's 32 slots) with 48; more
     slots than the checkpoint's are kept; no checkpoint changes nothing."""
-    from ticeboom.flume.run import with_saved_slots
+    from ticeboom.flume.checkpoint import with_saved_slots
     from ticeboom.flume.scenefile import Case, case_to_dict
     case = Case()
     assert with_saved_slots(case, tmp_path) == case                       # no checkpoint
@@ -403,7 +403,7 @@ def test_a_resume_keeps_the_slots_the_run_grew_to(tmp_path):
 
 
 def test_grown_slots():
-    from ticeboom.flume.run import grown_slots
+    from ticeboom.flume.checkpoint import grown_slots
     assert grown_slots(32, 33) == 48          # 1.5 x
     assert grown_slots(4, 17) == 25           # what was needed, and some
     assert grown_slots(200, 201) == 256       # the scene file's bound

@@ -102,7 +102,7 @@ def _same(a: dict, b: dict):
     capsule-table test first checks this.)"""
     assert set(a) == set(b)
     for k in a:
-        if k in ("wall_time_s", "provenance"):           # provenance: start and end times, the command
+        if k in ("wall_time_s", "wall_time_by_stage_s", "provenance"):   # timings; provenance: start, end, command
             continue
         x, y = a[k], b[k]
         if isinstance(x, float) and math.isnan(x):

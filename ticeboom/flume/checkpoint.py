@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import pickle
+from dataclasses import replace
 from io import BytesIO
 from pathlib import Path
 
@@ -156,3 +158,24 @@ def read_checkpoint(path: Path, case_json: dict, force: bool = False) -> tuple[d
                          f"a checkpoint of the same scene: these values changed since it was written: "
                          f"{', '.join(diff) or 'the layout'}")
     return arrays, host, step, time
+
+
+# ---------------------------------------------------------------- pair slots across a resume
+GROW_TIMES = 4             # pair-slot growths a run may take (flume/run.py's module docstring)
+MAX_SLOTS = 256            # the scene file's bound on numerics.max_neighbours
+
+
+def grown_slots(now: int, needed: int) -> int:
+    """Pair slots to continue with after a body needed `needed` of `now`."""
+    return min(MAX_SLOTS, max(needed + 8, math.ceil(1.5 * now)))
+
+
+def with_saved_slots(case, out: Path):
+    """The case (scenefile.Case) with numerics.max_neighbours raised to its checkpoint's
+    value where the run had grown its pair slots beyond the case's (more
+    slots change no result, and the checkpoint's lists need them)."""
+    saved = saved_value(Path(out) / NAME, "numerics", "max_neighbours")
+    if isinstance(saved, int) and saved > case.numerics.max_neighbours:
+        log.info("resuming with numerics.max_neighbours = %d, the slots the run had grown to", saved)
+        case = replace(case, numerics=replace(case.numerics, max_neighbours=saved))
+    return case

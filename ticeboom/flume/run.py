@@ -60,7 +60,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import NAME as CHECKPOINT, read_checkpoint, saved_value, write_checkpoint
+from .checkpoint import (GROW_TIMES, MAX_SLOTS, NAME as CHECKPOINT, grown_slots, read_checkpoint,
+                         with_saved_slots, write_checkpoint)
 from ..errors import ContactOverflowError, InstabilityError, OutputError
 from .flume import FEED_JITTER, build_flume, random_entries, wall_margin
 from .measure import (COVER_BIN, CoverExtent, boom_crossings, boom_side, cover_extent, planar_area, probe_points,
@@ -80,6 +81,9 @@ FEED_GAP = 0.01            # a fed floe this far clear of the floes near the ent
 FEED_WALL_GAP = 0.005      # ... and of the walls
 WEIR = 0.05                # floes this close to the channel's end leave over the weir
 PASSED_BEYOND = 0.3        # a floe this far downstream of the boom's apex has passed it
+# the stages a run's wall time is booked under (FlumeRun.stage; summary.json: wall_time_by_stage_s)
+# ("first_interval": the first of each invocation, which compiles or loads the kernels)
+STAGES = ("first_interval", "settle", "phase1_feeding", "phase1_coming_to_rest", "phase2_moving", "phase2_at_rest")
 COVER_SLACK = 0.25         # the feed stops this close to the Phase 1 target
 ENERGY_SPEED_FLOOR = 0.05  # the energy guard's reference speed at least this
 
@@ -117,6 +121,7 @@ class RunState:
     boom_side: np.ndarray | None = None    # per body at the last row: -1 upstream, +1 downstream, 0 inactive
     crossed: np.ndarray | None = None      # per body: already counted as under or over
     started_utc: str | None = None         # start of the run's first invocation (provenance)
+    timing: dict = field(default_factory=dict)   # per stage (STAGES): [engine s, driver s, simulated s]
 
 
 class _StopRequest:
@@ -228,6 +233,8 @@ class FlumeRun:
         arrays, host, _, _ = read_checkpoint(self.out / CHECKPOINT, self.case_json, self.force_resume)
         self.sim.restore(arrays, host["engine"])
         self.st, self.waiting = host["run"], host["waiting"]
+        if not hasattr(self.st, "timing"):        # a checkpoint written before the stage timing
+            self.st.timing = {}
         self.rng.bit_generator.state = host["rng"]
         try:
             self.writer = RunWriter.reopen(self.out / "run.h5", host["writer_rows"], host["writer_snaps"])
@@ -335,8 +342,12 @@ class FlumeRun:
         complete = True
         try:
             with _StopRequest() as stop:
+                first = True
                 while True:
+                    stage, t0 = ("first_interval" if first else self.stage()), time.perf_counter()
+                    first = False
                     loads = sim.advance(self.steps_per_row)
+                    t1 = time.perf_counter()
                     st.stop_reason = self.interval(loads)
                     if not st.stop_reason and self.wall_limit is not None and \
                             time.perf_counter() - self.t_start >= self.wall_limit:
@@ -347,6 +358,10 @@ class FlumeRun:
                     elif not st.stop_reason and sim.time >= st.next_checkpoint - 1e-9:
                         self.checkpoint()
                         st.next_checkpoint += c.output.checkpoint_interval
+                    acc = st.timing.setdefault(stage, [0.0, 0.0, 0.0])
+                    acc[0] += t1 - t0
+                    acc[1] += time.perf_counter() - t1
+                    acc[2] += self.steps_per_row * self.dt
                     if st.stop_reason:
                         break
         except KeyboardInterrupt:                   # a second Ctrl-C: outputs from the last row, no checkpoint
@@ -363,6 +378,16 @@ class FlumeRun:
             raise
         self.bar.close()
         return self._finish(complete and not st.stop_reason.startswith("interrupted"))
+
+    def stage(self) -> str:
+        """The stage of the run now (STAGES), under which the next interval's
+        wall time is booked (summary.json: wall_time_by_stage_s)."""
+        st = self.st
+        if not st.current_on:
+            return "settle"
+        if st.phase == 1:
+            return "phase1_feeding" if st.feeding else "phase1_coming_to_rest"
+        return "phase2_moving" if st.rest_since is None else "phase2_at_rest"
 
     def interval(self, L: np.ndarray) -> str:
         """After one series interval: the stages of the module docstring.
@@ -521,26 +546,6 @@ class FlumeRun:
             except Exception as e:                  # noqa: BLE001 - a picture must never cost the run's outputs
                 log.warning("the final frame was not rendered (%s)", e)
         return summary
-
-
-GROW_TIMES = 4             # pair-slot growths a run may take (module docstring)
-MAX_SLOTS = 256            # the scene file's bound on numerics.max_neighbours
-
-
-def grown_slots(now: int, needed: int) -> int:
-    """Pair slots to continue with after a body needed `needed` of `now`."""
-    return min(MAX_SLOTS, max(needed + 8, math.ceil(1.5 * now)))
-
-
-def with_saved_slots(case: Case, out: Path) -> Case:
-    """The case with numerics.max_neighbours raised to its checkpoint's
-    value where the run had grown its pair slots beyond the case's (more
-    slots change no result, and the checkpoint's lists need them)."""
-    saved = saved_value(Path(out) / CHECKPOINT, "numerics", "max_neighbours")
-    if isinstance(saved, int) and saved > case.numerics.max_neighbours:
-        log.info("resuming with numerics.max_neighbours = %d, the slots the run had grown to", saved)
-        case = replace(case, numerics=replace(case.numerics, max_neighbours=saved))
-    return case
 
 
 def run_case(case: Case, out, scene_text: str = "", progress: bool = True, render_final: bool = True,

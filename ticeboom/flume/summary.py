@@ -13,6 +13,10 @@ floes: its name and each shape class's diameter d_m and thickness h_m
 [m], probability, and floes in the pool and fed (floesizes.FloeSizes.report).
 boom_force_per_width_N_m and wall_force_per_width_N_m are those forces over
 the channel width width_m [N/m], the loads a boom designer scales.
+wall_time_by_stage_s books the wall time per stage of the run (the first
+interval of each invocation, which compiles the kernels; settle; Phase 1
+while feeding and while coming to rest; Phase 2 moving and at rest):
+engine and driver seconds, simulated seconds and their ratio.
 """
 from __future__ import annotations
 
@@ -59,4 +63,17 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
         energy_balance_error=energy.balance_error, sim_time_s=sim.time,
         wall_time_s=wall_time_s, steps=sim.step_count, dt_s=dt,
         rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max,
-        max_neighbours=c.numerics.max_neighbours, floe_sizes=floe_sizes, provenance=provenance)
+        max_neighbours=c.numerics.max_neighbours, wall_time_by_stage_s=stage_times(st.timing),
+        floe_sizes=floe_sizes, provenance=provenance)
+
+
+def stage_times(timing: dict) -> dict:
+    """Where the run's wall time went: per stage (run.STAGES) the engine's
+    time (advancing the steps), the driver's (feed, measurements, output,
+    checkpoints) [s], the simulated time [s] and simulated s per wall s."""
+    out = {}
+    for k, (engine, driver, simulated) in timing.items():
+        wall = engine + driver
+        out[k] = dict(engine_s=engine, driver_s=driver, simulated_s=simulated,
+                      sim_s_per_s=simulated / wall if wall > 0 else float("nan"))
+    return out

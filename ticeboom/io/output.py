@@ -317,6 +317,7 @@ class Scene:
     seg_b: np.ndarray
     seg_radius: np.ndarray      # (s,)
     static_names: list[str]
+    length_scale: float = 1.0   # the case's Froude length ratio (fixed viewing lengths scale with it)
 
 
 @dataclass
@@ -359,7 +360,15 @@ def read_scene(f: h5py.File) -> Scene:
                  plane_point=arr("plane_point", (0, 3)), plane_normal=arr("plane_normal", (0, 3)),
                  seg_a=arr("seg_a", (0, 3)).reshape(-1, 3), seg_b=arr("seg_b", (0, 3)).reshape(-1, 3),
                  seg_radius=arr("seg_radius", (0,)).reshape(-1),
-                 static_names=_strings(g["static_names"][()]) if "static_names" in g else [])
+                 static_names=_strings(g["static_names"][()]) if "static_names" in g else [],
+                 length_scale=_length_scale(f))
+
+
+def _length_scale(f: h5py.File) -> float:
+    try:
+        return float(json.loads(f.attrs["case_json"]).get("length_scale", 1.0))
+    except (KeyError, TypeError, ValueError):
+        return 1.0
 
 
 def rotate_z(q: np.ndarray) -> np.ndarray:

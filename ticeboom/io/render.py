@@ -18,7 +18,8 @@ Views (`render_run(view=...)`):
            with z up, that camera stands beyond the far bank y = width:
            the wall on the camera's side (y = width) and its roughness
            cylinders are cut away, the other wall (y = 0) is a translucent
-           grey plane. Default x window: boom_x - 12 m .. boom_x + 1 m.
+           grey plane. Default x window: boom_x - 12 m .. boom_x + 1 m (times the
+           scene's length_scale).
     plan   orthographic, from above, x to the right and y up; whole channel
            by default.
     side   orthographic elevation from the y < 0 side (x to the right,
@@ -102,7 +103,8 @@ class Camera:
 def default_x_window(view: str, scene: Scene) -> tuple[float, float]:
     if view == "plan":
         return (0.0, scene.length)
-    return (max(0.0, scene.boom_x - FIG3_UPSTREAM), min(scene.length, scene.boom_x + FIG3_DOWNSTREAM))
+    ls = scene.length_scale
+    return (max(0.0, scene.boom_x - FIG3_UPSTREAM * ls), min(scene.length, scene.boom_x + FIG3_DOWNSTREAM * ls))
 
 
 def _basis(position, focal, up):
