@@ -188,3 +188,28 @@ def test_lammps_rounds_alternate_and_spread(monkeypatch, capsys):
     sp = r["ratios"]["ticeboom_sphere_over_lammps_spread"]["n=200 t=1"]
     assert sp["rounds"] == 3 and math.isclose(sp["round_min"], 0.7) and math.isclose(sp["round_max"], 1.0)
     assert "3 rounds" in bench.markdown(r)
+
+
+def test_bench_flume_times_a_scene_cold_and_cached():
+    # the quick rough scene with both phases cut to 6 s: two processes, one private kernel cache
+    out = subprocess.run([sys.executable, "-m", "ticeboom.cli", "bench", "--json", "--flume", "quick_rough",
+                          "--flume-span", "6", "--threads", "1"], capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert r["threads"] == 1 and r["span_s"] == 6.0 and set(r["runs"]) == {"cold", "cached"}
+    cold, cached = r["runs"]["cold"], r["runs"]["cached"]
+    for run in (cold, cached):
+        assert run["sim_time_s"] == cold["sim_time_s"] and run["floes_fed"] == cold["floes_fed"] > 0
+        assert 0 < run["wall_time_s"] <= run["process_wall_s"]
+        assert run["sim_s_per_s"] == run["sim_time_s"] / run["wall_time_s"]
+        assert "first_interval" in run["wall_time_by_stage_s"]
+    assert cached["boom_force_N"] == cold["boom_force_N"]                  # the same run, bit for bit
+    first = lambda run: run["wall_time_by_stage_s"]["first_interval"]["engine_s"]  # noqa: E731
+    assert first(cached) < first(cold)                                     # the kernels came from the cache
+    assert r["compile_s"] == cold["wall_time_s"] - cached["wall_time_s"]
+
+
+def test_bench_flume_reports_a_scene_that_fails_to_load():
+    out = subprocess.run([sys.executable, "-m", "ticeboom.cli", "bench", "--flume", "quick_rough",
+                          "--flume-span", "-1", "--threads", "1"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 1 and "run.phase1_max" in out.stderr, out.stderr[-2000:]

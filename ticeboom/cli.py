@@ -267,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record the dissipated energy as runs do (default off, as LAMMPS: no force changes)")
     b.add_argument("--lammps", action=argparse.BooleanOptionalAction, default=None,
                    help="run the LAMMPS reference on the sphere pack (default: when `lmp` is installed)")
+    b.add_argument("--flume", metavar="SCENE", default=None,
+                   help="instead of the packs: run this fed flume scene (e.g. crrel_smooth_q053) cold and with "
+                        "its kernels cached, on the largest of --threads; simulated s per wall s and the "
+                        "wall time by stage")
+    b.add_argument("--flume-span", type=float, default=None, metavar="SECONDS",
+                   help="with --flume: cap each phase at this many simulated seconds (default: the whole run)")
     b.set_defaults(func=_bench)
     st = sub.add_parser("stability", help="largest stable dt per scene kind against 2 sqrt(m/k_n); guard messages")
     st.add_argument("--scenes", nargs="+", default=None, help="scene kinds (default: all)")

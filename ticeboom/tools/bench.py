@@ -367,6 +367,9 @@ def lammps_note(want) -> tuple[str | None, str | None]:
 
 
 def main(args) -> int:
+    if getattr(args, "flume", None):
+        from .bench_flume import main as flume_main
+        return flume_main(args)
     steps, json_out = args.steps, args.json
     repeat = getattr(args, "repeat", 1) or 1
     cold = bool(getattr(args, "cold", False))

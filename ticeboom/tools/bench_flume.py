@@ -1,0 +1,81 @@
+"""`ticeboom bench --flume SCENE`: a fed flume run timed as a user runs it.
+
+The scene runs twice, each time in its own process (`ticeboom run SCENE
+--threads T --no-render`) with a private, initially empty Taichi kernel
+cache: the first run compiles every kernel (cold, compile included), the
+second loads them (cached). Each run reports its wall time, the simulated
+time, their ratio (simulated seconds per wall second: above 1 is faster
+than real time), the floes fed, the outcome and summary.json's wall time
+by stage (`wall_time_by_stage_s`: where the time went). With `span` each
+phase is capped at that many simulated seconds (run.phase1_max,
+run.phase2_max), for a shorter measurement of the same scene.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+KEEP = ("sim_time_s", "wall_time_s", "floes_fed", "floe_count", "boom_held", "stop_reason", "steps", "dt_s",
+        "boom_force_N", "wall_force_N", "wall_time_by_stage_s")
+
+
+def run_once(scene: str, threads: int, cache: Path, out: Path, span: float | None = None) -> dict:
+    """One `ticeboom run` of scene in its own process with the kernel cache
+    in `cache` [folder]; returns the summary's timing and outcome keys and
+    `process_wall_s` (the process from start to exit, imports included) [s]."""
+    cmd = [sys.executable, "-m", "ticeboom.cli", "run", str(scene), "--out", str(out), "--threads", str(threads),
+           "--no-render", "--overwrite", "-q"]
+    if span is not None:
+        cmd += ["--set", f"run.phase1_max={span}", "--set", f"run.phase2_max={span}"]
+    env = os.environ | {"TI_OFFLINE_CACHE_FILE_PATH": str(cache), "TICEBOOM_KERNEL_CACHE": "1",
+                        "TI_LOG_LEVEL": "warn"}
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"bench flume: `{' '.join(cmd[2:])}` failed:\n{p.stderr[-2000:]}")
+    s = json.loads((out / "summary.json").read_text())
+    row = {k: s.get(k) for k in KEEP}
+    row.update(process_wall_s=wall, sim_s_per_s=s["sim_time_s"] / s["wall_time_s"],
+               load_avg_1min=os.getloadavg()[0])
+    return row
+
+
+def bench_flume(scene: str, threads: int = 2, span: float | None = None, log=print) -> dict:
+    """The scene run cold (empty kernel cache) and cached, one process each."""
+    tmp = Path(tempfile.mkdtemp(prefix="ticeboom-bench-flume-"))
+    try:
+        rows = {}
+        for label in ("cold", "cached"):
+            r = run_once(scene, threads, tmp / "kernels", tmp / label, span)
+            rows[label] = r
+            log(f"flume {Path(scene).stem} {label:6s} threads={threads}: {r['sim_time_s']:.1f} s simulated in "
+                f"{r['wall_time_s']:.1f} s ({r['sim_s_per_s']:.2f} sim-s/s), {r['floes_fed']} floes fed, "
+                f"{r['stop_reason']}")
+        return dict(scene=str(scene), threads=threads, span_s=span, runs=rows,
+                    compile_s=rows["cold"]["wall_time_s"] - rows["cached"]["wall_time_s"])
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main(args) -> int:
+    from .bench import machine_info
+    th = args.threads[0] if len(args.threads) == 1 else max(args.threads)
+    try:
+        res = bench_flume(args.flume, th, args.flume_span,
+                          log=(lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else print)
+    except RuntimeError as e:
+        print(e, file=sys.stderr)
+        return 1
+    res["machine"] = machine_info()
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print(f"compile (cold - cached): {res['compile_s']:.1f} s")
+    return 0
