@@ -66,7 +66,7 @@ def bench_flume(scene: str, threads: int = 2, span: float | None = None, log=pri
 
 def main(args) -> int:
     from .bench import machine_info
-    th = args.threads[0] if len(args.threads) == 1 else max(args.threads)
+    th = max(args.threads)
     try:
         res = bench_flume(args.flume, th, args.flume_span,
                           log=(lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else print)
