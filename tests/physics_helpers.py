@@ -75,3 +75,13 @@ def tiny_flume_toml(**changes) -> str:
             lines.append(f"[{table}]")
             lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
     return "\n".join(lines) + "\n"
+
+
+def counting_clock(monkeypatch):
+    """Make the flume run's wall clock read 0, 1, 2, ... s, one second a
+    reading, so that a `wall_limit` stops a run after the same row on any
+    machine (a real clock stops a tiny run at a row that depends on the
+    machine's speed, or not at all on a fast one)."""
+    import types
+    calls = iter(range(10**9))
+    monkeypatch.setattr("ticeboom.flume.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))

@@ -8,7 +8,7 @@ import sys
 import h5py
 import pytest
 
-from physics_helpers import tiny_flume_toml
+from physics_helpers import counting_clock, tiny_flume_toml
 from ticeboom import SceneError, __version__
 from ticeboom.io import provenance
 from ticeboom.flume.run import run_scene_file
@@ -64,7 +64,9 @@ def test_a_checkpoint_of_other_code_is_refused_unless_forced(tmp_path, monkeypat
     scene = tmp_path / "tiny.toml"
     scene.write_text(tiny_flume_toml())
     out = tmp_path / "run"
-    first = run_scene_file(scene, out, progress=False, render_final=False, wall_limit=0.2)
+    counting_clock(monkeypatch)
+    first = run_scene_file(scene, out, progress=False, render_final=False, wall_limit=19.5)
+    monkeypatch.undo()
     assert not first["complete"] and (out / "checkpoint.h5").is_file()
     monkeypatch.setattr(provenance, "source_hash", lambda: "0123456789ab")     # the code changed since
     with pytest.raises(SceneError, match=r"written by other code.*source 0123456789ab.*--force-resume"):

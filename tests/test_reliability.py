@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-import types
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from ticeboom.flume.flume import build_flume
 from ticeboom.flume.run import run_case, run_scene_file
 from ticeboom.flume.scenefile import TABLES, _types, case_from_dict
 
-from physics_helpers import tiny_flume_toml
+from physics_helpers import counting_clock, tiny_flume_toml
 
 # A 4 m flume, 0.6 m wide, two logs: a few dozen floes, about 6,000 steps.
 TINY = tiny_flume_toml()
@@ -167,11 +166,16 @@ def test_same_scene_same_seed_same_results(reference, tmp_path):
 
 
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
-def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path):
+def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path, monkeypatch):
     p, ref, ref_summary = reference
     out = tmp_path / "split"
-    first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.5)
+    n_rows = final(ref)[1]["time"].shape[0]
+    counting_clock(monkeypatch)             # the wall limit falls after the same row on any machine
+    first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=2.0 * n_rows)
+    monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)") and not first["complete"]
+    with h5py.File(out / "run.h5", "r") as f:
+        assert 1 < f["series"]["time"].shape[0] < n_rows                  # in the middle
     assert (out / "checkpoint.h5").is_file()
     with h5py.File(out / "run.h5", "r") as f:
         assert f.attrs["complete"] == 0
@@ -300,8 +304,7 @@ def test_resume_may_raise_max_neighbours_and_gives_the_same_run(reference, tmp_p
     # stopped after 20 rows, whatever the machine's speed (a counting clock): a
     # wall-clock stop would leave floes in contact on a fast machine and not on a
     # slow one, so a fault in restoring the reverse lists would show only on some
-    calls = iter(range(10**6))
-    monkeypatch.setattr("ticeboom.flume.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
+    counting_clock(monkeypatch)
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
     monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)") and first["steps"] >= 1000   # 1800 when written
@@ -324,8 +327,7 @@ def test_resume_may_raise_the_stopping_rules_and_gives_the_same_run(reference, t
     ref = tmp_path / "ref"
     run_scene_file(p, ref, longer, progress=False, render_final=False)
     out = tmp_path / "tol"
-    calls = iter(range(10**6))
-    monkeypatch.setattr("ticeboom.flume.run.time", types.SimpleNamespace(perf_counter=lambda: float(next(calls))))
+    counting_clock(monkeypatch)
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
     monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)")
@@ -410,10 +412,12 @@ def test_grown_slots():
 
 
 @pytest.mark.xdist_group("tiny_reference")   # one worker runs the reference once
-def test_checkpoint_of_another_scene_is_refused(reference, tmp_path):
+def test_checkpoint_of_another_scene_is_refused(reference, tmp_path, monkeypatch):
     p, _, _ = reference
     out = tmp_path / "other"
-    run_scene_file(p, out, progress=False, render_final=False, wall_limit=0.2)
+    counting_clock(monkeypatch)
+    run_scene_file(p, out, progress=False, render_final=False, wall_limit=19.5)
+    monkeypatch.undo()
     with pytest.raises(SceneError, match=r"changed since it was written: water\.vw2"):
         run_scene_file(p, out, {"water.vw2": 0.2}, progress=False, render_final=False, resume=True)
 
