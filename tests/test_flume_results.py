@@ -1,6 +1,7 @@
 """Jam theory on hand-made arrangements (ticeboom.analysis.jamtheory: the section
 force, Eq. 7) and the tables of runs (Table 4's start column, the physics a
 run changed on its scene file, Table 5's failed runs)."""
+import json
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +118,13 @@ def test_table4_error_line_compares_held_cases_with_the_experiments_beside_the_p
     assert lines[-1].endswith("(rough 0.043): ticeboom 15 %, the paper's simulations 32 % on the same cells.")
     table = run_lines([ours])
     assert table[-1].startswith("| 0.043 | rough | 0.001 | 1 | failed (boom failed) | 170 (170, 0) | 1600 | 17.20 |")
+
+
+def test_figures_are_titled_by_the_run_case_and_seed(tmp_path):
+    from ticeboom.analysis.jamtheory import _run_title
+    run = tmp_path / "runs" / "seed2"
+    run.mkdir(parents=True)
+    assert _run_title(run) == str(run)                        # no summary yet: the folder
+    (run / "summary.json").write_text(json.dumps({"scene": "crrel_rough_q043", "seed": 2}))
+    assert _run_title(run) == "crrel_rough_q043, seed 2"
+    assert _run_title(run / "run.h5") == "crrel_rough_q043, seed 2"

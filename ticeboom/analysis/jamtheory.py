@@ -215,8 +215,18 @@ def analyze_run(path, out=None) -> JamTheory:
     out = Path(out) if out else (path if path.is_dir() else path.parent)
     out.mkdir(parents=True, exist_ok=True)
     (out / "jam_theory.json").write_text(j.to_json())
-    plot(j, out, title=str(out))
+    plot(j, out, title=_run_title(path))
     return j
+
+
+def _run_title(path: Path) -> str:
+    """"case, seed k" from the run's summary.json, else the run folder's path."""
+    run_dir = path if path.is_dir() else path.parent
+    try:
+        s = json.loads((run_dir / "summary.json").read_text())
+        return f"{s['scene']}, seed {s['seed']}"
+    except (OSError, ValueError, KeyError):
+        return str(run_dir)
 
 
 def analysis_of(run_dir: Path) -> JamTheory:
