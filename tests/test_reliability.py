@@ -174,10 +174,9 @@ def test_restart_in_the_middle_gives_the_uninterrupted_run(reference, tmp_path, 
     first = run_scene_file(p, out, progress=False, render_final=False, wall_limit=2.0 * n_rows)
     monkeypatch.undo()
     assert first["stop_reason"].startswith("interrupted (wall limit)") and not first["complete"]
-    with h5py.File(out / "run.h5", "r") as f:
-        assert 1 < f["series"]["time"].shape[0] < n_rows                  # in the middle
     assert (out / "checkpoint.h5").is_file()
     with h5py.File(out / "run.h5", "r") as f:
+        assert 1 < f["series"]["time"].shape[0] < n_rows                  # in the middle
         assert f.attrs["complete"] == 0
     done = run_scene_file(p, out, progress=False, render_final=False, resume=True)
     assert done["complete"] and done["steps"] == ref_summary["steps"]
