@@ -53,6 +53,8 @@ def test_every_scene_file_loads_and_matches_its_name():
     ({"channel": {"cover_upstream": 3.0}}, "channel.cover_upstream"),
     ({"numerics": {"dt": float("nan")}}, "numerics.dt"),
     ({"friction": {"edge_rule": "any"}}, "friction.edge_rule"),
+    ({"water": {"section_origin": -0.5}}, "water.section_origin"),
+    ({"water": {"section_origin": 99.0}}, "water.section_origin"),
 ])
 def test_bad_scene_values_name_the_field(d, field):
     with pytest.raises(SceneError) as e:
@@ -138,6 +140,17 @@ def test_build_flume_counts_walls_and_cylinders():
     assert n_cyl > 2 * int(6.0 / 0.21) - 12 and lay.prefilled > 80
     sb2, lay2 = build_flume(case_from_dict(short_flume("smooth")))
     assert lay2.wall_names == ["wall_left", "wall_right"]
+
+
+@pytest.mark.parametrize("origin, x0", [(0.0, 0.0), (2.0, 0.0), (5.13, -0.87), (0.4, -0.6)])
+def test_eq4_sections_tile_the_channel_with_a_boundary_at_the_origin(origin, x0):
+    d = short_flume("smooth")
+    d["water"] = dict(d.get("water", {}), section_origin=origin)
+    sb, _ = build_flume(case_from_dict(d))
+    w = sb._water
+    assert w.x_range[0] == pytest.approx(x0, abs=1e-12) and w.x_range[0] <= 0.0
+    k = (origin - w.x_range[0]) / w.dx
+    assert k == pytest.approx(round(k), abs=1e-9)          # a boundary at the origin
 
 
 def test_scene_file_edge_rule_reaches_the_contact_law():

@@ -16,7 +16,8 @@ Builds, from a :class:`~ticeboom.flume.scenefile.Case`, a SceneBuilder with
   each of a shape class of the scene's size distribution (ticeboom.model.floesizes,
   drawn in a seeded order); with `feed.start = "prefill"` a loose hexagonal
   layer behind the barrier is active from the start;
-* water sections of 1 m over the whole channel (Eq. 4).
+* water sections of `water.section_length` (1 m) over the whole channel, one
+  boundary at `water.section_origin` (Eq. 4).
 """
 from __future__ import annotations
 
@@ -166,7 +167,7 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     x[:len(pre), :2] = pre
     active = np.arange(n_pool) < len(pre)
     floes = sb.add_floes(x, R1, R2, "ice", active=active)
-    sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(0.0, L), dx=wat.section_length, area=wat.area,
+    sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(section_start(wat), L), dx=wat.section_length, area=wat.area,
                  drag_point=wat.drag_point, length_scale=case.length_scale)
     sb.set_domain((-0.3 * ls, -0.1 * ls, -depth - 0.02 * ls), (L + 0.5 * ls, w + 0.1 * ls, 0.2 * ls))
     layout = FlumeLayout(floes=floes, boom=np.array(boom), prefilled=len(pre), wall_names=walls,
@@ -197,6 +198,14 @@ def prefill_positions(case: Case, rho: float, rng) -> np.ndarray:
     xy = np.concatenate(rows) if rows else np.zeros((0, 2))
     xy += rng.uniform(-jit, jit, xy.shape)
     return xy
+
+
+def section_start(water) -> float:
+    """Upstream end x0 [m] of the first Eq. 4 section: the sections of
+    water.section_length tile the channel from x0 <= 0 so that one boundary
+    lies at water.section_origin (0: the sections start at the inlet)."""
+    dx, x_b = water.section_length, water.section_origin
+    return float(x_b - dx * np.ceil(x_b / dx)) if x_b > 0 else 0.0
 
 
 def wall_margin(case: Case) -> float:

@@ -13,7 +13,7 @@ naming the file, the key, the value and what is allowed. SI units.
     length_scale = 1.0      # Froude length ratio to the CRREL model (ticeboom.flume.scaling)
     [channel]   length, width, depth, boom_x, barrier_upstream, cover_upstream,
                 walls ("rough" | "smooth"), cylinder_spacing, cylinder_diameter, cylinder_top
-    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length,
+    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length, section_origin,
                 drag_point ("centre" | "underside")
     [ice]       diameter, thickness, max_floes, distribution ("uniform" | "quantiles" | "sizes" |
                 "crrel_model_ice" | "missouri_river"), d15, d50, d85, thickness_cv, classes,
@@ -69,6 +69,7 @@ class Water:
     vw2: float = 0.153
     area: str = "section"
     section_length: float = WaterParams.dx
+    section_origin: float = 0.0           # m, x of one section boundary (0: sections from the inlet)
     drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
 
 
@@ -228,6 +229,7 @@ RULES = {
     "boom.cable_damping": (lambda v: v >= 0, ">= 0 N s/m"),
     "boom.end_link": (lambda v: v >= 0, ">= 0 m"),
     "feed.x": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
+    "water.section_origin": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
     "run.fail_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
     "run.settle": (lambda v: v >= 0, ">= 0 s"),
     "numerics.threads": (lambda v: v >= 0, ">= 0 (0: default)"),
@@ -335,6 +337,9 @@ def _check_case(c: Case, source):
         raise SceneError("channel.cylinder_spacing", ch.cylinder_spacing,
                          f">= channel.length / {MAX_CYLINDERS} = {ch.length / MAX_CYLINDERS:.3g} m "
                          f"(at most {MAX_CYLINDERS} roughness cylinders along a wall)", source)
+    if not c.water.section_origin <= ch.length:
+        raise SceneError("water.section_origin", c.water.section_origin,
+                         f"0 to channel.length = {ch.length} m", source)
     if ch.length > MAX_SECTIONS * c.water.section_length:
         raise SceneError("water.section_length", c.water.section_length,
                          f">= channel.length / {MAX_SECTIONS} = {ch.length / MAX_SECTIONS:.3g} m "
