@@ -13,10 +13,12 @@ M = disk_mass_properties(R1, R2, 920.0).mass
 ZC = draft_flat(R1, R2, 920.0, 1000.0)        # -6.19 mm: centre height of a floating flat floe
 
 
-def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95, drag_point="centre"):
+def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95, drag_point="centre",
+                  cover_fraction=1.0):
     sb = tb.SceneBuilder(numerics=tb.Numerics(dt=dt))
     add_paper_materials(sb)
-    sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area, drag_point=drag_point)
+    sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area, drag_point=drag_point,
+                 cover_fraction=cover_fraction)
     return sb
 
 
@@ -73,16 +75,16 @@ def test_tilted_floe_rights_itself():
     assert st["x"][0, 2] == pytest.approx(ZC, abs=1e-3)
 
 
-@pytest.mark.parametrize("area", ["section", "covered"])
-def test_floe_accelerates_to_the_water_speed_as_eq4(area):
+@pytest.mark.parametrize("area, phi", [("section", 1.0), ("covered", 1.0), ("covered", 0.7)])
+def test_floe_accelerates_to_the_water_speed_as_eq4(area, phi):
     # One visible floe in its section: m dv/dt = 1/2 A Cd rho_w (Vw - v)^2 (Eq. 4) with
-    # A = w dx (paper) or the floe's planar area (covered), so u = Vw - v obeys
-    # u(t) = u0 / (1 + k u0 t), k = A Cd rho_w / (2 m).
+    # A = w dx (paper) or the floe's planar area over the cover fraction phi (covered),
+    # so u = Vw - v obeys u(t) = u0 / (1 + k u0 t), k = A Cd rho_w / (2 m).
     cd, vw = 0.05, 0.15
-    sb = water_builder(cd=cd, vw=vw, area=area, dt=2.5e-4, x_range=(-5, 5))
+    sb = water_builder(cd=cd, vw=vw, area=area, dt=2.5e-4, x_range=(-5, 5), cover_fraction=phi)
     sb.add_floes([[0.0, 0.5, ZC]], R1, R2)
     sim = sb.build()
-    A = 1.95 * 1.0 if area == "section" else np.pi * (R1 + R2) ** 2
+    A = 1.95 * 1.0 if area == "section" else np.pi * (R1 + R2) ** 2 / phi
     k = A * cd * 1000.0 / (2 * M)
     tau = 1 / (k * vw)
     for t in (0.5 * tau, 2 * tau, 6 * tau):

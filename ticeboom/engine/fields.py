@@ -238,7 +238,7 @@ class Fields:
         self.cell_items = ti.field(i32, shape=n)
         self.body_cell = ti.field(i32, shape=n)
         # water: parameters, drag sections (double-buffered sums), buoyancy tables
-        for name in ("rho_w", "cd", "vw", "sec_x0", "sec_dx", "sec_width", "sec_fix_v", "sec_fix_a"):
+        for name in ("rho_w", "cd", "vw", "sec_x0", "sec_dx", "sec_width", "sec_fix_v", "sec_fix_a", "sec_cover"):
             setattr(self, name, ti.field(f64, shape=()))
         ns = self.n_sections
         self.sec_cnt = ti.field(i32, shape=(2, ns))
@@ -304,7 +304,8 @@ class Fields:
         w = sc.water
         if w is not None:
             v.update(rho_w=w.rho, cd=w.cd, vw=w.vw, sec_x0=w.x_range[0], sec_dx=w.dx, sec_width=w.width,
-                     sec_fix_v=FIX / w.length_scale ** 0.5, sec_fix_a=FIX / w.length_scale ** 2)
+                     sec_fix_v=FIX / w.length_scale ** 0.5, sec_fix_a=FIX / w.length_scale ** 2,
+                     sec_cover=w.cover_fraction)
         v["body_sec"] = np.full(self.body_sec.shape, -1, np.int32)
         v["body_volume"] = np.array([disk_volume(a, b) if k == BodyKind.DISK else capsule_mass_properties(a, b, 1.0).volume
                                      for k, a, b in zip(sc.kind, sc.R1, sc.R2)])

@@ -88,7 +88,9 @@ class WaterParams:
     width: channel width w [m] (section area w dx of Eq. 4); x_range:
     (x0, x1) [m] covered by drag sections; dx: section length [m];
     rho: water density [kg/m^3]; area: "section" (paper: w dx) or
-    "covered" (sum of the visible floes' planar areas, capped at w dx);
+    "covered" (the visible floes' planar areas over cover_fraction, capped
+    at w dx); cover_fraction: the share of a covered section's area its
+    visible floes' planar areas fill [-] (docs/physics.md, "Water");
     buoyancy: apply buoyancy from look-up tables; drag_point: where a
     floe's share of Eq. 4 acts: "centre" (no moment) or "underside" (the
     under-ice shear acts on the floe's lower face, R2 below the centre
@@ -105,6 +107,7 @@ class WaterParams:
     dx: float = 1.0
     rho: float = 1000.0
     area: str = "section"
+    cover_fraction: float = 1.0
     buoyancy: bool = True
     drag_point: str = "centre"
     length_scale: float = 1.0

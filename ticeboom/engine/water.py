@@ -166,7 +166,7 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
             vx = ti.cast(s.sec_vx[prev, k_old], ti.f64) / (s.sec_fix_v[None] * cnt)
             area = s.sec_width[None] * s.sec_dx[None]
             if ti.static(s.covered_area):
-                area = ti.min(area, ti.cast(s.sec_area[prev, k_old], ti.f64) / s.sec_fix_a[None])
+                area = ti.min(area, ti.cast(s.sec_area[prev, k_old], ti.f64) / (s.sec_fix_a[None] * s.sec_cover[None]))
             rel = s.vw[None] - vx
             dx = 0.5 * area * cd * rho_w * rel * ti.abs(rel)                # Eq. 4
             # the share: the shear acts per unit area, so each visible floe takes

@@ -13,7 +13,7 @@ naming the file, the key, the value and what is allowed. SI units.
     length_scale = 1.0      # Froude length ratio to the CRREL model (ticeboom.flume.scaling)
     [channel]   length, width, depth, boom_x, barrier_upstream, cover_upstream,
                 walls ("rough" | "smooth"), cylinder_spacing, cylinder_diameter, cylinder_top
-    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), section_length, section_origin,
+    [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), cover_fraction, section_length, section_origin,
                 drag_point ("centre" | "underside")
     [ice]       diameter, thickness, max_floes, distribution ("uniform" | "quantiles" | "sizes" |
                 "crrel_model_ice" | "missouri_river"), d15, d50, d85, thickness_cv, classes,
@@ -68,6 +68,7 @@ class Water:
     cd2: float = 0.053
     vw2: float = 0.153
     area: str = "section"
+    cover_fraction: float = 1.0           # with area = "covered": the visible floes' share of a covered section
     section_length: float = WaterParams.dx
     section_origin: float = 0.0           # m, x of one section boundary (0: sections from the inlet)
     drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
@@ -229,6 +230,7 @@ RULES = {
     "boom.cable_damping": (lambda v: v >= 0, ">= 0 N s/m"),
     "boom.end_link": (lambda v: v >= 0, ">= 0 m"),
     "feed.x": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
+    "water.cover_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
     "water.section_origin": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
     "run.fail_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
     "run.settle": (lambda v: v >= 0, ">= 0 s"),

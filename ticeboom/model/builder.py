@@ -247,14 +247,15 @@ class SceneBuilder:
 
     def set_water(self, cd: float, vw: float, width: float, x_range, dx: float = 1.0, rho: float = 1000.0,
                   area: str = "section", buoyancy: bool = True, drag_point: str = "centre",
-                  length_scale: float = 1.0) -> WaterParams:
+                  length_scale: float = 1.0, cover_fraction: float = 1.0) -> WaterParams:
         """Add water: buoyancy, the streamwise drag of Eq. 4 over sections of
         length dx in x_range, and the drags of Eq. 5 (see WaterParams)."""
         for nm, val, ok, allowed in (
                 ("water.cd", cd, cd >= 0, ">= 0"), ("water.width", width, width > 0, "> 0 m"),
                 ("water.dx", dx, dx > 0, "> 0 m"), ("water.rho", rho, rho > 0, "> 0 kg/m^3"),
                 ("water.vw", vw, np.isfinite(vw), "a finite speed in m/s"),
-                ("water.length_scale", length_scale, length_scale > 0, "> 0")):
+                ("water.length_scale", length_scale, length_scale > 0, "> 0"),
+                ("water.cover_fraction", cover_fraction, 0 < cover_fraction <= 1, "a fraction in (0, 1]")):
             if not (np.isfinite(val) and ok):
                 raise SceneError(nm, val, allowed)
         x0, x1 = (float(v) for v in x_range)
@@ -265,7 +266,7 @@ class SceneBuilder:
         if drag_point not in ("centre", "underside"):
             raise SceneError("water.drag_point", drag_point, "'centre' or 'underside'")
         self._water = WaterParams(float(cd), float(vw), float(width), (x0, x1), float(dx), float(rho), area,
-                                  bool(buoyancy), drag_point, float(length_scale))
+                                  float(cover_fraction), bool(buoyancy), drag_point, float(length_scale))
         return self._water
 
     def set_domain(self, lo, hi):
