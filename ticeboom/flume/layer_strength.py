@@ -20,7 +20,7 @@ Each floe starts at the floating height of its flat shape; `tilt` [rad] gives
 each floe a random initial tilt (normal deviation N(0, tilt) about a random
 horizontal axis) and `heave` [m] a random initial height offset N(0, heave),
 seeded: how strong the layer is against a given disturbance. Used to find
-what starts a raft (docs/flume_results.md, "What starts a raft").
+what starts a raft (docs/mechanisms.md, "What starts a raft").
 """
 from __future__ import annotations
 
