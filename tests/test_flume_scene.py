@@ -55,6 +55,8 @@ def test_every_scene_file_loads_and_matches_its_name():
     ({"friction": {"edge_rule": "any"}}, "friction.edge_rule"),
     ({"water": {"section_origin": -0.5}}, "water.section_origin"),
     ({"water": {"section_origin": 99.0}}, "water.section_origin"),
+    ({"water": {"cover_fraction": 1.5}}, "water.cover_fraction"),
+    ({"water": {"cover_fraction": 0.0}}, "water.cover_fraction"),
 ])
 def test_bad_scene_values_name_the_field(d, field):
     with pytest.raises(SceneError) as e:
