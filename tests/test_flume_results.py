@@ -84,6 +84,28 @@ def test_physics_changes_name_what_a_run_set_on_its_scene_file(tmp_path):
     assert physics_changes(tmp_path / "same", tmp_path / "missing.toml") == ""
 
 
+def test_physics_changes_read_a_key_an_older_run_lacks_as_its_default(tmp_path):
+    # a run made before a key existed ran with the key's default, so a scene file that
+    # now sets the key labels that run by the default
+    import json
+
+    import h5py
+    from ticeboom.analysis.table4 import physics_changes
+    from ticeboom.flume.scenefile import case_to_dict
+    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
+    rec = case_to_dict(case_from_dict({}))
+    del rec["water"]["section_origin"], rec["water"]["cover_fraction"]
+    (tmp_path / "old").mkdir()
+    with h5py.File(tmp_path / "old" / "run.h5", "w") as f:
+        f.attrs["case_json"] = json.dumps(rec)
+        f.attrs["scene_toml"] = ""
+    now = tmp_path / "now.toml"
+    now.write_text("[water]\nsection_origin = 27.13\n")
+    assert physics_changes(tmp_path / "old", now) == "water.section_origin=0"
+    now.write_text("[water]\nsection_origin = 0.0\n")
+    assert physics_changes(tmp_path / "old", now) == ""
+
+
 def test_table5_lists_failed_runs_of_every_runs_folder_with_their_changes(tmp_path, capsys):
     import argparse
     import dataclasses

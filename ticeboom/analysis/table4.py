@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError
+from ..errors import OutputError, TiceboomError
 from ..io.output import open_run
 from .paper_data import table4_row
 from ..flume.scenefile import load_case, scenes_dir
@@ -80,6 +80,10 @@ def physics_changes(run_dir: Path, scene: Path | None = None) -> str:
     if scene is not None and Path(scene).is_file():
         text = Path(scene).read_text()
     base = case_to_dict(case_from_dict(tomllib.loads(text)))
+    try:            # a key the run's code did not have yet takes its default, which keeps the behaviour it had
+        case = case_to_dict(case_from_dict(case))
+    except TiceboomError:
+        pass
     out = []
     for t in PHYSICS_TABLES:
         for k, v in case.get(t, {}).items():
