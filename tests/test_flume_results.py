@@ -92,7 +92,6 @@ def test_physics_changes_read_a_key_an_older_run_lacks_as_its_default(tmp_path):
     import h5py
     from ticeboom.analysis.table4 import physics_changes
     from ticeboom.flume.scenefile import case_to_dict
-    text = (Path(__file__).parents[1] / "scenes" / "crrel_smooth_q053.toml").read_text()
     rec = case_to_dict(case_from_dict({}))
     del rec["water"]["section_origin"], rec["water"]["cover_fraction"]
     (tmp_path / "old").mkdir()
