@@ -36,6 +36,9 @@ def test_every_scene_file_loads_and_matches_its_name():
             assert (c.water.cd1, c.water.cd2, c.water.vw1, c.water.vw2) == (exp["Cd1"], exp["Cd2"], exp["Vw1"],
                                                                            exp["Vw2"])
             assert c.channel.length == 36.6 and c.channel.width == 1.95
+        if c.water.area == "section":
+            # w dx: one Eq. 4 section boundary at the boom's apex, so that no section straddles the boom
+            assert c.water.section_origin == pytest.approx(c.channel.boom_x + c.boom.sag, abs=1e-12), p.stem
 
 
 @pytest.mark.parametrize("d, field", [
@@ -181,14 +184,15 @@ def test_random_feed_entries_are_seeded_inside_the_width_and_clear_of_each_other
 def test_river_scene_is_the_flume_case_at_prototype_scale_with_river_ice():
     # scenes/missouri_boom.toml: the Froude image (lambda = 25) of crrel_rough_q043 but for
     # what its comments list: Missouri River ice, cylinders of its D50, Eq. 4 on the
-    # covered area, its time step, the pool size and mu_w stated (the rough-wall default)
+    # covered area (sections from the inlet), its time step, the pool size and mu_w stated
+    # (the rough-wall default)
     from ticeboom.flume.scaling import scale_case
     from ticeboom.flume.scenefile import case_to_dict
     from ticeboom.model.floesizes import floe_sizes
     river = case_to_dict(load_case(SCENES / "missouri_boom.toml"))
     image = case_to_dict(scale_case(load_case(SCENES / "crrel_rough_q043.toml"), 25.0))
     differs = {("channel", "cylinder_diameter"), ("channel", "cylinder_spacing"), ("water", "area"),
-               ("numerics", "dt"), ("ice", "distribution"), ("ice", "max_floes"), ("friction", "wall")}
+               ("water", "section_origin"), ("numerics", "dt"), ("ice", "distribution"), ("ice", "max_floes"), ("friction", "wall")}
     for sec, tab in image.items():
         if not isinstance(tab, dict):
             continue
