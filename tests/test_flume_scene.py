@@ -58,6 +58,7 @@ def test_every_scene_file_loads_and_matches_its_name():
     ({"friction": {"edge_rule": "any"}}, "friction.edge_rule"),
     ({"water": {"section_origin": -0.5}}, "water.section_origin"),
     ({"water": {"section_origin": 99.0}}, "water.section_origin"),
+    ({"water": {"section_origin": "boom"}}, "water.section_origin"),
     ({"water": {"cover_fraction": 1.5}}, "water.cover_fraction"),
     ({"water": {"cover_fraction": 0.0}}, "water.cover_fraction"),
 ])
@@ -156,6 +157,14 @@ def test_eq4_sections_tile_the_channel_with_a_boundary_at_the_origin(origin, x0)
     assert w.x_range[0] == pytest.approx(x0, abs=1e-12) and w.x_range[0] <= 0.0
     k = (origin - w.x_range[0]) / w.dx
     assert k == pytest.approx(round(k), abs=1e-9)          # a boundary at the origin
+
+
+def test_section_origin_apex_is_the_boom_apex_and_follows_an_override(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('name = "s"\n[channel]\nboom_x = 30.0\n[water]\nsection_origin = "apex"\n[boom]\nsag = 0.5\n')
+    assert load_case(p).water.section_origin == 30.5
+    assert load_case(p, {"boom.sag": 0.8, "channel.boom_x": 31.0}).water.section_origin == pytest.approx(31.8)
+    assert load_case(p, {"water.section_origin": 3.0}).water.section_origin == 3.0
 
 
 def test_scene_file_edge_rule_reaches_the_contact_law():

@@ -70,7 +70,8 @@ class Water:
     area: str = "section"
     cover_fraction: float = 1.0           # with area = "covered": the visible floes' share of a covered section
     section_length: float = WaterParams.dx
-    section_origin: float = 0.0           # m, x of one section boundary (0: sections from the inlet)
+    section_origin: float = 0.0           # m, x of one section boundary (0: sections from the inlet;
+                                          # a scene file's "apex": channel.boom_x + boom.sag, APEX)
     drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
 
 
@@ -231,7 +232,7 @@ RULES = {
     "boom.end_link": (lambda v: v >= 0, ">= 0 m"),
     "feed.x": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
     "water.cover_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
-    "water.section_origin": (lambda v: v >= 0, ">= 0 m (inside the channel)"),
+    "water.section_origin": (lambda v: v >= 0, '>= 0 m (inside the channel), or "apex" (channel.boom_x + boom.sag)'),
     "run.fail_fraction": (lambda v: 0 < v <= 1, "a fraction in (0, 1]"),
     "run.settle": (lambda v: v >= 0, ">= 0 s"),
     "numerics.threads": (lambda v: v >= 0, ">= 0 (0: default)"),
@@ -291,10 +292,21 @@ def _types(cls):
     return {f.name: kinds[f.type] for f in dataclasses.fields(cls) if f.type in kinds}
 
 
+APEX = "apex"    # water.section_origin: one section boundary at the boom's apex, channel.boom_x + boom.sag
+
+
 def case_from_dict(d: dict, source: str | None = None) -> Case:
-    """Validate a parsed scene (dict of tables) and return the Case."""
+    """Validate a parsed scene (dict of tables) and return the Case.
+    water.section_origin = "apex" becomes channel.boom_x + boom.sag [m] of
+    the same case (after any override of either)."""
     if not isinstance(d, dict):
         raise SceneError("scene", type(d).__name__, "a table of keys", source)
+    origin = d["water"].get("section_origin") if isinstance(d.get("water"), dict) else None
+    if isinstance(origin, str) and origin != APEX:
+        raise SceneError("water.section_origin", origin, RULES["water.section_origin"][1], source)
+    apex = origin == APEX
+    if apex:
+        d = dict(d, water={k: v for k, v in d["water"].items() if k != "section_origin"})
     top = _types(Case)
     kw = {}
     for key, value in d.items():
@@ -313,6 +325,9 @@ def case_from_dict(d: dict, source: str | None = None) -> Case:
         else:
             raise SceneError(key, value, "a known key or table: " + ", ".join(list(top) + list(TABLES)), source)
     case = Case(**kw)
+    if apex:
+        case = dataclasses.replace(case, water=dataclasses.replace(
+            case.water, section_origin=case.channel.boom_x + case.boom.sag))
     _check_case(case, source)
     return case
 
