@@ -6,7 +6,8 @@ import pytest
 
 from ticeboom.engine.buoyancy_tables import draft_flat
 from ticeboom.model.materials import PAPER_R1, PAPER_R2
-from ticeboom.flume.measure import CoverExtent, boom_crossings, boom_side, cover_extent, probe_thickness
+from ticeboom.flume.measure import (CoverExtent, area_fraction, boom_crossings, boom_side, cover_extent, cover_report,
+                                    profile_points, probe_thickness)
 
 RP = 0.015                                                # the probe's radius [m] (30 mm diameter)
 UP = np.array([0.0, 0.0, 1.0])
@@ -243,3 +244,40 @@ def test_boom_crossings_under_and_over():
     under, over = boom_crossings(s0, s1, after[:, 2], z_axis)
     assert under.tolist() == [True, False, True, False]          # floe 3 was already downstream
     assert over.tolist() == [False, True, False, False]
+
+
+def test_cover_report_of_one_and_two_hexagonal_layers():
+    """A close-packed hexagonal layer 4.4 m long and 1.2 m wide: its area
+    fraction is the hexagonal pi / (2 sqrt 3) = 0.907 (within the partial
+    rows at its ends), every floe counts, and the stations every 1.22 m from
+    the head read 15 mm within 0.2 mm (five probes across: one may fall in
+    a gap, which reads the rims' few mm less); a second layer shifted into
+    the first one's hollows doubles the area fraction and reads 30 mm."""
+    rng = np.random.default_rng(3)
+    d = 2 * (PAPER_R1 + PAPER_R2)
+    zc = draft_flat(PAPER_R1, PAPER_R2)
+    one = _hex_layer(10, 32, zc, rng, jitter=0.0)
+    one[:, 1] += d / 2
+    ext = CoverExtent(one[:, 0].min() - d / 2, one[:, 0].max() + d / 2)
+    width = one[:, 1].max() + d / 2
+    up = np.tile(UP, (len(one), 1))
+    r = cover_report(one, up, PAPER_R1, PAPER_R2, ext, width)
+    assert r["floes"] == len(one)
+    assert r["area_fraction"] == pytest.approx(np.pi / (2 * np.sqrt(3)), rel=0.06)
+    assert len(r["profile_x_m"]) == int(ext.length_m / 1.22) == 3
+    assert r["profile_x_m"][0] == pytest.approx(ext.head_x - 0.61)
+    assert np.abs(np.array(r["profile_H_m"]) - 0.015).max() < 0.002
+    two = np.r_[one, one + [d / 2, d / (2 * np.sqrt(3)), -2 * PAPER_R2]]
+    r2 = cover_report(two, np.tile(UP, (len(two), 1)), PAPER_R1, PAPER_R2, ext, width)
+    assert r2["area_fraction"] == pytest.approx(2 * r["area_fraction"], rel=0.02)
+    assert np.abs(np.array(r2["profile_H_m"]) - 0.030).max() < 0.002
+
+
+def test_cover_report_without_a_cover_or_too_short_for_a_station():
+    none = CoverExtent(float("nan"), float("nan"))
+    r = cover_report(np.zeros((0, 3)), np.zeros((0, 3)), PAPER_R1, PAPER_R2, none, 1.95)
+    assert r["floes"] == 0 and np.isnan(r["area_fraction"]) and r["profile_x_m"] == [] == r["profile_H_m"]
+    xs, pts = profile_points(CoverExtent(1.0, 2.0), 1.95)
+    assert len(xs) == 0 and pts.shape == (0, 2)
+    x = np.array([[1.5, 0.5, 0.0], [5.0, 0.5, 0.0]])
+    assert area_fraction(x, 0.07, CoverExtent(1.0, 2.0), 1.0) == pytest.approx(np.pi * 0.07 ** 2)

@@ -149,3 +149,28 @@ def test_figures_are_titled_by_the_run_case_and_seed(tmp_path):
     (run / "summary.json").write_text(json.dumps({"scene": "crrel_rough_q043", "seed": 2}))
     assert _run_title(run) == "crrel_rough_q043, seed 2"
     assert _run_title(run / "run.h5") == "crrel_rough_q043, seed 2"
+
+
+def test_covers_table_reads_a_summary_or_a_kept_covers_json_and_names_what_is_missing(tmp_path):
+    from types import SimpleNamespace
+
+    from ticeboom.analysis.covers import covers_main, covers_of
+    from ticeboom.errors import SceneError
+    p1 = dict(floes=1600, area_fraction=0.75, profile_x_m=[19.39, 18.17], profile_H_m=[0.0149, 0.0151])
+    base = dict(seed=1, dt_s=1e-3, H1_m=0.0149)
+    a = tmp_path / "set" / "crrel_rough_q053" / "seed1"
+    b = tmp_path / "set" / "crrel_rough_q053" / "seed2"
+    for d in (a, b):
+        d.mkdir(parents=True)
+    (a / "summary.json").write_text(json.dumps(dict(base, **{f"phase1_{k}": v for k, v in p1.items()},
+                                                    **{f"cover_{k}": v for k, v in p1.items()})))
+    (b / "summary.json").write_text(json.dumps(dict(base, seed=2)))
+    with pytest.raises(SceneError, match="covers.json"):
+        covers_of(b)
+    (b / "covers.json").write_text(json.dumps({"phase1": dict(p1, floes=1650, area_fraction=0.77), "cover": None}))
+    assert covers_of(a)["phase1"] == p1
+    covers_main(SimpleNamespace(runs=[str(tmp_path / "set")], out=str(tmp_path / "out")))
+    md = (tmp_path / "out" / "phase1.md").read_text()
+    row = [r for r in md.splitlines() if r.startswith("| crrel_rough_q053")][0]
+    assert "| 2 | 1,600-1,650 | 0.76 ± 0.014 | 14.9 " in row and row.endswith("| 31 | 26 |")
+    assert len((tmp_path / "out" / "phase1.csv").read_text().splitlines()) == 3

@@ -52,6 +52,15 @@ def test_short_flume_partition_balance_and_outputs(short_runs):
     need = {"boom_force_N", "wall_force_N", "H1_m", "H2_m", "length_m", "floe_count", "boom_held",
             "energy_balance_error", "sim_time_s", "wall_time_s", "steps", "dt_s"}
     assert need <= set(json.loads((d_rough / "summary.json").read_text()))
+    # the covers as the experiments measured them: every floe of the one-layer
+    # Phase 1 cover in it, at a random close packing, and stations 1.22 m apart
+    # reading one floe thickness; at the end the jam at the boom, its floes in it
+    for s in (rough, smooth):
+        assert 0.6 < s["phase1_area_fraction"] < 0.91 and s["phase1_floes"] >= 0.95 * s["floes_fed"], s
+        assert len(s["phase1_profile_H_m"]) == len(s["phase1_profile_x_m"]) == int(s["phase1_length_m"] / 1.22)
+        assert all(0.012 < h < 0.02 for h in s["phase1_profile_H_m"]), s
+        assert 0.5 < s["cover_area_fraction"] and 0.9 * s["floe_count"] <= s["cover_floes"] <= s["floe_count"], s
+        assert np.nanmean(s["cover_profile_H_m"]) == pytest.approx(s["H2_m"], rel=0.3)
     # the wall time booked by stage: the stages a held run goes through, the simulated
     # time of its intervals, and no more wall time than the run took
     from ticeboom.flume.run import STAGES

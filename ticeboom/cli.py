@@ -1,4 +1,4 @@
-"""Command line: `ticeboom demo`, `run`, `scenes`, `table4`, `sweep`, `analyze`, `table5`, `render`, `export-vtk`,
+"""Command line: `ticeboom demo`, `run`, `scenes`, `table4`, `sweep`, `analyze`, `table5`, `covers`, `render`, `export-vtk`,
 `bench`, `stability`, `layer-strength`, `scale`; `ticeboom --version`. Every command takes -v, --quiet and --log-level
 (ticeboom.io.progress.setup_logging)."""
 import argparse
@@ -65,6 +65,11 @@ def _cluster_args(p):
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: cores // Taichi threads per worker)")
     p.add_argument("--retries", type=int, default=2, help="retries of a crashed run or dead worker (default 2)")
+
+
+def _covers(args) -> int:
+    from .analysis.covers import covers_main
+    return covers_main(args)
 
 
 def _analyze(args) -> int:
@@ -232,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scene files the 'changed' column compares each run with (default: the built-in scenes; a case "
                          "without a file there is compared with the scene text the run stored)")
     t5.set_defaults(func=_table5)
+    cv = sub.add_parser("covers", help="the Phase 1 covers of the runs in --runs as the experiments measured them: "
+                                       "floes, area fraction, thickness at 1.22 m stations -> phase1.csv/.md")
+    cv.add_argument("--runs", nargs="+", required=True, help="folders of RUN/<case>/seed<k> runs")
+    cv.add_argument("--out", required=True, help="where phase1.csv/.md go")
+    cv.set_defaults(func=_covers)
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")
     rd.add_argument("run", help="run folder (or its run.h5)")
     rd.add_argument("--out", default=None, help="frame folder (default RUN/frames)")

@@ -236,3 +236,52 @@ def probe_points(extent: CoverExtent, width: float, count: int, rng, probe_radiu
         return np.zeros((0, 2))
     return np.c_[rng.uniform(extent.edge_x, extent.head_x, count),
                  rng.uniform(probe_radius, width - probe_radius, count)]
+
+
+PROFILE_SPACING = 1.22     # m: the experiments' thickness stations ("at 1.22 m intervals"), at length_scale 1
+PROFILE_ACROSS = 5         # probes across the width at each station
+
+
+def area_fraction(x: np.ndarray, rho, extent: CoverExtent, width: float) -> float:
+    """Planar area pi rho^2 of the floes whose centres lie in the cover,
+    over the cover's plan area length x width [-] (above 1 where floes
+    overlap in plan: a rafted or rubbled cover); NaN without a cover."""
+    if not extent.length_m > 0:
+        return float("nan")
+    inside = (x[:, 0] >= extent.edge_x) & (x[:, 0] <= extent.head_x)
+    r = np.broadcast_to(np.asarray(rho, float), x[:, 0].shape)
+    return planar_area(r[inside]) / (extent.length_m * width)
+
+
+def profile_points(extent: CoverExtent, width: float, spacing: float = PROFILE_SPACING,
+                   across: int = PROFILE_ACROSS) -> tuple[np.ndarray, np.ndarray]:
+    """Stations every `spacing` [m] upstream from the cover's head, at
+    head - spacing (k + 1/2) while inside the cover, and at each `across`
+    points evenly across the width, (j + 1/2) width / across: the stations'
+    x (s,) [m] and the points (s * across, 2) [m], station by station."""
+    if not extent.length_m >= spacing:
+        return np.zeros(0), np.zeros((0, 2))
+    xs = extent.head_x - spacing * (np.arange(int(extent.length_m / spacing)) + 0.5)
+    ys = (np.arange(across) + 0.5) * width / across
+    return xs, np.c_[np.repeat(xs, across), np.tile(ys, len(xs))]
+
+
+def cover_report(x: np.ndarray, normal: np.ndarray, R1, R2, extent: CoverExtent, width: float,
+                 spacing: float = PROFILE_SPACING, across: int = PROFILE_ACROSS,
+                 probe_radius: float = 0.5 * PROBE_DIAMETER) -> dict:
+    """The cover as the experiments measured it at rest: floes with their
+    centres in it, its area fraction (area_fraction) and its thickness
+    profile, the mean of the probes (probe_thickness) across the width at
+    stations every `spacing` [m] from its head (profile_points); a station
+    where no probe met ice reads NaN. Floes of centres x (k, 3) [m], unit
+    normals (k, 3), core radius R1 and half thickness R2 [m] (one value or
+    one per floe)."""
+    rho = np.broadcast_to(np.asarray(R1, float) + np.asarray(R2, float), x[:, 0].shape)
+    inside = (x[:, 0] >= extent.edge_x) & (x[:, 0] <= extent.head_x) if extent.length_m > 0 else np.zeros(len(x), bool)
+    xs, pts = profile_points(extent, width, spacing, across)
+    th = probe_thickness(x, normal, R1, R2, pts, probe_radius).reshape(len(xs), across) if len(xs) else np.zeros((0, across))
+    with np.errstate(invalid="ignore"):
+        hit = np.isfinite(th)
+        H = np.where(hit.any(axis=1), np.nansum(np.where(hit, th, 0.0), axis=1) / np.maximum(hit.sum(axis=1), 1), np.nan)
+    return dict(floes=int(inside.sum()), area_fraction=area_fraction(x, rho, extent, width),
+                profile_x_m=[float(v) for v in xs], profile_H_m=[float(v) for v in H])

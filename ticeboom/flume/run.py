@@ -64,8 +64,8 @@ from .checkpoint import (GROW_TIMES, MAX_SLOTS, NAME as CHECKPOINT, grown_slots,
                          with_saved_slots, write_checkpoint)
 from ..errors import ContactOverflowError, InstabilityError, OutputError
 from .flume import FEED_JITTER, build_flume, random_entries, wall_margin
-from .measure import (COVER_BIN, CoverExtent, boom_crossings, boom_side, cover_extent, planar_area, probe_points,
-                      probe_thickness)
+from .measure import (COVER_BIN, PROFILE_SPACING, CoverExtent, boom_crossings, boom_side, cover_extent, cover_report,
+                      planar_area, probe_points, probe_thickness)
 from ..io.output import RunWriter
 from ..io.progress import Progress
 from ..io.provenance import provenance, utc_now
@@ -110,6 +110,7 @@ class RunState:
     H1: float = float("nan")
     H1_points: int = 0
     cover1: CoverExtent | None = None      # the cover at the end of Phase 1
+    cover1_report: dict | None = None      # its floes, area fraction and thickness profile (measure.cover_report)
     rows: list = field(default_factory=list)
     current_on: bool = False               # the current has started (after run.settle)
     next_snapshot: float = 0.0
@@ -318,6 +319,13 @@ class FlumeRun:
         return H, dict(x=pts[:, 0] if len(pts) else np.zeros(0), y=pts[:, 1] if len(pts) else np.zeros(0),
                        thickness=th)
 
+    def cover(self, s: dict, act: np.ndarray, ext) -> dict:
+        """The cover of the floes act of state s as the experiments measured
+        it (measure.cover_report: floes, area fraction, thickness profile)."""
+        c, sc = self.case, self.sim.scene
+        return cover_report(s["x"][act], s["normal"][act], sc.R1[act], sc.R2[act], ext, c.channel.width,
+                            PROFILE_SPACING * c.length_scale, probe_radius=0.5 * c.output.probe_diameter)
+
     # ------------------------------------------------------------ loop
     def run(self) -> dict:
         """Run to a stopping rule; returns the summary (also DIR/summary.json)."""
@@ -509,6 +517,7 @@ class FlumeRun:
         st.H1, probes = self.probe(s, act, ext)
         st.H1_points = int(np.isfinite(probes["thickness"]).sum())
         st.cover1 = ext
+        st.cover1_report = self.cover(s, act, ext)
         self.writer.add_snapshot(t, 1, "end of phase 1", s, sim.contacts(), probes)
         sim.set_plane_active("barrier", False)
         sim.set_water(cd=c.water.cd2, vw=c.water.vw2)
@@ -525,7 +534,7 @@ class FlumeRun:
         H2, probes = self.probe(s, act, ext)
         self.writer.add_snapshot(sim.time, st.phase, "end of run", s, sim.contacts(), probes)
         e = sim.energy()
-        summary = run_summary(c, st, ext, H2, probes, int(act.sum()), e, sim, self.dt,
+        summary = run_summary(c, st, ext, H2, probes, self.cover(s, act, ext), int(act.sum()), e, sim, self.dt,
                               st.wall_before + time.perf_counter() - self.t_wall0, complete,
                               self.provenance(finished=True), lay.sizes.report(lay.size_class, lay.size_class[:st.fed]))
         self.writer.close(summary, complete)

@@ -11,6 +11,13 @@ rows) and boom_heave_max_m (over Phase 2) the rise of the boom logs above
 their floating rest height. floe_sizes is the size distribution of the
 floes: its name and each shape class's diameter d_m and thickness h_m
 [m], probability, and floes in the pool and fed (floesizes.FloeSizes.report).
+phase1_floes, phase1_area_fraction, phase1_profile_x_m and phase1_profile_H_m
+describe the cover at the end of Phase 1 as the experiments measured it at
+rest (measure.cover_report): the floes with centres in it, their planar area
+over its plan area (above 1 where they overlap in plan), and the mean probed
+thickness across the width at stations 1.22 m apart from its head;
+cover_floes, cover_area_fraction, cover_profile_x_m and cover_profile_H_m
+the same at the end of the run.
 boom_force_per_width_N_m and wall_force_per_width_N_m are those forces over
 the channel width width_m [N/m], the loads a boom designer scales.
 wall_time_by_stage_s books the wall time per stage of the run (the first
@@ -23,14 +30,15 @@ from __future__ import annotations
 import numpy as np
 
 
-def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy, sim, dt: float,
+def run_summary(case, st, ext, H2: float, probes: dict, cover: dict, floe_count: int, energy, sim, dt: float,
                 wall_time_s: float, complete: bool, provenance: dict | None = None,
                 floe_sizes: dict | None = None) -> dict:
     """The summary dict of a run at its end.
 
     case: the Case; st: the run's RunState (its rows, counts, Phase 1 results
     and stop reason); ext: the cover's CoverExtent now; H2 [m] and probes:
-    the thickness probes now; floe_count: active floes now; energy: the
+    the thickness probes now; cover: the cover now as measure.cover_report
+    gives it (st.cover1_report: at the end of Phase 1); floe_count: active floes now; energy: the
     engine's energy record now; sim: the engine (time, steps, rebuilds);
     dt [s]; wall_time_s: wall time of the whole run, all its resumes
     included; complete: a stopping rule was reached; provenance: the
@@ -57,6 +65,8 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
         H1_m=st.H1, H2_m=H2, H1_probe_hits=st.H1_points, H2_probe_hits=int(np.isfinite(probes["thickness"]).sum()),
         length_m=ext.length_m, cover_edge_x_m=ext.edge_x, cover_head_x_m=ext.head_x,
         phase1_length_m=st.cover1.length_m if st.cover1 else float("nan"),
+        **{f"phase1_{k}": v for k, v in (st.cover1_report or _NO_COVER).items()},
+        **{f"cover_{k}": v for k, v in cover.items()},
         floe_count=floe_count, floes_fed=st.fed, floes_passed=st.passed, floes_removed=st.removed,
         floes_passed_under=st.passed_under, floes_passed_over=st.passed_over,
         boom_held=bool(held), stop_reason=st.stop_reason, complete=complete, phase1_end_s=st.phase1_end,
@@ -65,6 +75,9 @@ def run_summary(case, st, ext, H2: float, probes: dict, floe_count: int, energy,
         rebuilds=sim.rebuild_count, boom_heave_m=mean("boom_heave"), boom_heave_max_m=heave_max,
         max_neighbours=c.numerics.max_neighbours, wall_time_by_stage_s=stage_times(st.timing),
         floe_sizes=floe_sizes, provenance=provenance)
+
+
+_NO_COVER = dict(floes=0, area_fraction=float("nan"), profile_x_m=[], profile_H_m=[])
 
 
 def stage_times(timing: dict) -> dict:
