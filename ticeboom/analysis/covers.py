@@ -128,7 +128,8 @@ def covers_main(args) -> int:
         walls, q = case.split("_")[1], int(case.rsplit("_q", 1)[1]) / 1000
         pp, ee = paper.get((q, walls), {}), exp.get((q, walls), {})
         fl = [r["floes"] for r in rs]
-        lines.append(f"| {case} | {st} | {dt:g} | {len(rs)} | {min(fl):,}-{max(fl):,} | "
+        span = f"{min(fl):,}" if min(fl) == max(fl) else f"{min(fl):,}-{max(fl):,}"
+        lines.append(f"| {case} | {st} | {dt:g} | {len(rs)} | {span} | "
                      f"{_spread([r['area_fraction'] for r in rs])} | {_spread([1e3 * r['H1'] for r in rs])} | "
                      f"{_spread([1e3 * r['profile_mean'] for r in rs])} | "
                      f"{1e3 * np.nanmin([r['profile_min'] for r in rs]):.1f} | "
