@@ -250,7 +250,7 @@ def test_cover_report_of_one_and_two_hexagonal_layers():
     """A close-packed hexagonal layer 4.4 m long and 1.2 m wide: its area
     fraction is the hexagonal pi / (2 sqrt 3) = 0.907 (within the partial
     rows at its ends), every floe counts, and the stations every 1.22 m from
-    the head read 15 mm within 0.2 mm (five probes across: one may fall in
+    the head read 15 mm within 2 mm (five probes across: one may fall in
     a gap, which reads the rims' few mm less); a second layer shifted into
     the first one's hollows doubles the area fraction and reads 30 mm."""
     rng = np.random.default_rng(3)

@@ -97,11 +97,11 @@ def covers_main(args) -> int:
         if p1 is None:
             continue
         H = np.asarray(p1["profile_H_m"], float)
+        H = H[np.isfinite(H)] if np.isfinite(H).any() else np.full(1, np.nan)
         row = dict(case=d.parent.name, set=d.parent.parent.name, seed=summ["seed"], dt=summ["dt_s"],
                    floes=p1["floes"], area_fraction=p1["area_fraction"], H1=summ["H1_m"],
-                   stations=len(H), profile_mean=np.nanmean(H) if np.isfinite(H).any() else float("nan"),
-                   profile_min=np.nanmin(H) if np.isfinite(H).any() else float("nan"),
-                   profile_max=np.nanmax(H) if np.isfinite(H).any() else float("nan"))
+                   stations=len(p1["profile_H_m"]), profile_mean=float(H.mean()), profile_min=float(H.min()),
+                   profile_max=float(H.max()))
         per_run.append(row)
         groups.setdefault((row["case"], row["set"], row["dt"]), []).append(row)
     out = Path(args.out)

@@ -9,6 +9,7 @@ one per floe.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,9 +249,13 @@ def area_fraction(x: np.ndarray, rho, extent: CoverExtent, width: float) -> floa
     overlap in plan: a rafted or rubbled cover); NaN without a cover."""
     if not extent.length_m > 0:
         return float("nan")
-    inside = (x[:, 0] >= extent.edge_x) & (x[:, 0] <= extent.head_x)
     r = np.broadcast_to(np.asarray(rho, float), x[:, 0].shape)
-    return planar_area(r[inside]) / (extent.length_m * width)
+    return planar_area(r[_inside(x, extent)]) / (extent.length_m * width)
+
+
+def _inside(x: np.ndarray, extent: CoverExtent) -> np.ndarray:
+    """Floes whose centres x (k, 3) [m] lie in the cover (none without one)."""
+    return (x[:, 0] >= extent.edge_x) & (x[:, 0] <= extent.head_x)
 
 
 def profile_points(extent: CoverExtent, width: float, spacing: float = PROFILE_SPACING,
@@ -276,12 +281,11 @@ def cover_report(x: np.ndarray, normal: np.ndarray, R1, R2, extent: CoverExtent,
     where no probe met ice reads NaN. Floes of centres x (k, 3) [m], unit
     normals (k, 3), core radius R1 and half thickness R2 [m] (one value or
     one per floe)."""
-    rho = np.broadcast_to(np.asarray(R1, float) + np.asarray(R2, float), x[:, 0].shape)
-    inside = (x[:, 0] >= extent.edge_x) & (x[:, 0] <= extent.head_x) if extent.length_m > 0 else np.zeros(len(x), bool)
     xs, pts = profile_points(extent, width, spacing, across)
-    th = probe_thickness(x, normal, R1, R2, pts, probe_radius).reshape(len(xs), across) if len(xs) else np.zeros((0, across))
-    with np.errstate(invalid="ignore"):
-        hit = np.isfinite(th)
-        H = np.where(hit.any(axis=1), np.nansum(np.where(hit, th, 0.0), axis=1) / np.maximum(hit.sum(axis=1), 1), np.nan)
-    return dict(floes=int(inside.sum()), area_fraction=area_fraction(x, rho, extent, width),
+    th = probe_thickness(x, normal, R1, R2, pts, probe_radius).reshape(len(xs), across)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # a station without ice: NaN
+        H = np.nanmean(th, axis=1)
+    return dict(floes=int(_inside(x, extent).sum()),
+                area_fraction=area_fraction(x, np.asarray(R1, float) + np.asarray(R2, float), extent, width),
                 profile_x_m=[float(v) for v in xs], profile_H_m=[float(v) for v in H])
