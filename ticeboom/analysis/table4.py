@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import OutputError, TiceboomError
 from ..io.output import open_run
+from .outcomes import outcome_lines
 from .paper_data import table4_row
 from ..flume.scenefile import load_case, scenes_dir
 from ..tools.cluster import summary_complete
@@ -202,7 +203,7 @@ def write_table(rows: list[dict], out: Path, command: str):
     if failed_any:
         lines += ["", "[ ]: the boom failed in every run of the case (ice passed it): the values are those of "
                   "the last seconds before the run stopped, not an equilibrium, and are not compared."]
-    lines += error_lines(rows) + run_lines(rows)
+    lines += error_lines(rows) + outcome_lines(rows) + run_lines(rows)
     (out / "table4.md").write_text("\n".join(lines) + "\n")
 
 
