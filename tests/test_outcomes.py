@@ -49,3 +49,11 @@ def test_outcome_section_groups_a_case_by_time_step_and_keeps_other_physics_apar
     body = [ln for ln in lines if ln.startswith("| 0.058")]
     assert body[0] == "| 0.058 | rough |  | 0.001: 1/3, 0.02-0.86; 0.0005: 2/3, 0.14-0.98 | 1.00 |"
     assert body[1] == "| 0.058 | rough | water.section_origin=0 | 0.001: 0/3, 0.00-0.63 |  |"
+
+
+def test_outcome_section_keeps_runs_of_another_feed_start_apart():
+    base = dict(source="ticeboom", discharge=0.043, walls="rough", changed="", dt=1e-3)
+    rows = [dict(base, start="feed", runs=[dict(seed=1, boom_held=True)]),
+            dict(base, start="prefill", runs=[dict(seed=1, boom_held=False)])]
+    body = [ln for ln in outcome_lines(rows) if ln.startswith("| 0.043")]
+    assert body == ["| 0.043 | rough |  | 0.001: 1/1, 0.05-1.00 |  |", "| 0.043 | rough |  | 0.001: 0/1, 0.00-0.95 |  |"]

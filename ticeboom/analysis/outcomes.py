@@ -69,22 +69,22 @@ def fisher_exact(k1: int, n1: int, k2: int, n2: int) -> float:
 
 def outcome_lines(rows: list[dict], level: float = 0.9) -> list[str]:
     """table4.md's outcome section: for each case and physics (the rows of
-    one case that differ in dt only), the runs held at each dt with the
-    interval of the probability of holding, and Fisher's p between the two
-    smallest steps. rows: table4.collect's, with "runs" holding the
-    summaries."""
+    one case, physics and feed start that differ in dt only), the runs held
+    at each dt, largest first, with the interval of the probability of
+    holding, and Fisher's p between the first two listed. rows:
+    table4.collect's, with "runs" holding the summaries."""
     groups: dict[tuple, dict[float, list[dict]]] = {}
     for r in rows:
         if r.get("source") != "ticeboom" or not r.get("runs"):
             continue
-        key = (r["discharge"], r["walls"], r.get("changed", ""))
+        key = (r["discharge"], r["walls"], r.get("changed", ""), r.get("start", ""))
         groups.setdefault(key, {}).setdefault(r["dt"], []).extend(r["runs"])
     out = ["", "## Outcomes", "",
            f"Runs held of runs made, and the {100 * level:.0f} % exact (Clopper-Pearson) interval of the "
            "probability that the boom holds; p: Fisher's exact test that the two time steps hold equally "
            "often (below 0.05: the outcome changed with dt).", "",
            "| Q (m^3/s) | walls | changed | dt (s): held, interval | p |", "|---|---|---|---|---|"]
-    for (q, walls, changed), by_dt in groups.items():
+    for (q, walls, changed, _), by_dt in groups.items():
         cells, counts = [], []
         for dt in sorted(by_dt, reverse=True):
             runs = by_dt[dt]
