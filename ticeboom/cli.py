@@ -72,6 +72,11 @@ def _covers(args) -> int:
     return covers_main(args)
 
 
+def _resting(args) -> int:
+    from .analysis.resting import resting_main
+    return resting_main(args)
+
+
 def _analyze(args) -> int:
     from .analysis.jamtheory import analyze_run
     j = analyze_run(args.run, args.out)
@@ -242,6 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--runs", nargs="+", required=True, help="folders of RUN/<case>/seed<k> runs")
     cv.add_argument("--out", required=True, help="where phase1.csv/.md go")
     cv.set_defaults(func=_covers)
+    rs = sub.add_parser("resting", help="the share of each phase's floe time spent below given speeds "
+                                        "(how much of the ice is at rest; what sleeping floes could save)")
+    rs.add_argument("runs", nargs="+", help="run folders (or their run.h5)")
+    rs.add_argument("--speeds", type=float, nargs="+", default=[2e-4, 5e-4, 1e-3],
+                    help="speeds [m/s] (default 2e-4 5e-4 1e-3)")
+    rs.add_argument("--json", default=None, help="also write the shares as this JSON file")
+    rs.set_defaults(func=_resting)
     rd = sub.add_parser("render", help="offscreen frames (and a movie) of a run's snapshots, like the paper's Fig. 3")
     rd.add_argument("run", help="run folder (or its run.h5)")
     rd.add_argument("--out", default=None, help="frame folder (default RUN/frames)")
