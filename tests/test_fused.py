@@ -12,9 +12,10 @@ from ticeboom.flume.flume import build_flume
 from ticeboom.flume.scenefile import case_from_dict
 
 
-def _run(fused: bool, steps: int, drag_point: str = "centre", **numerics):
+def _run(fused: bool, steps: int, drag_point: str = "centre", drag_scheme: str = "explicit", **numerics):
     d = short_flume("rough")
     d["water"]["drag_point"] = drag_point
+    d["water"]["drag_scheme"] = drag_scheme
     d["numerics"].update(numerics)
     sb, _ = build_flume(case_from_dict(d))
     sim = sb.build()
@@ -36,10 +37,11 @@ def _run(fused: bool, steps: int, drag_point: str = "centre", **numerics):
 
 
 @pytest.mark.xdist_group("short_flumes")
-@pytest.mark.parametrize("drag_point", ["centre", "underside"])
-def test_fused_steps_give_the_run_of_one_launch_per_step(drag_point):
-    one = _run(False, 1500, drag_point)
-    many = _run(True, 1500, drag_point)
+@pytest.mark.parametrize("drag_point, scheme", [("centre", "explicit"), ("underside", "explicit"),
+                                               ("underside", "implicit")])
+def test_fused_steps_give_the_run_of_one_launch_per_step(drag_point, scheme):
+    one = _run(False, 1500, drag_point, scheme)
+    many = _run(True, 1500, drag_point, scheme)
     assert one[2]["rebuild_count"] > 5 and one[4] > 10          # lists rebuilt, floes in contact
     assert one[5] == 0 and many[5] < 1500 / 10                   # one launch per step / per 10 or more
     assert np.array_equal(one[0], many[0]) and np.abs(one[0]).max() > 0   # boom and wall loads, every step

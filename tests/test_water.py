@@ -14,11 +14,11 @@ ZC = draft_flat(R1, R2, 920.0, 1000.0)        # -6.19 mm: centre height of a flo
 
 
 def water_builder(cd=0.05, vw=0.0, area="section", dt=1e-3, x_range=(-1.0, 9.0), width=1.95, drag_point="centre",
-                  cover_fraction=1.0):
+                  cover_fraction=1.0, drag_scheme="explicit"):
     sb = tb.SceneBuilder(numerics=tb.Numerics(dt=dt))
     add_paper_materials(sb)
     sb.set_water(cd=cd, vw=vw, width=width, x_range=x_range, area=area, drag_point=drag_point,
-                 cover_fraction=cover_fraction)
+                 cover_fraction=cover_fraction, drag_scheme=drag_scheme)
     return sb
 
 
@@ -91,6 +91,47 @@ def test_floe_accelerates_to_the_water_speed_as_eq4(area, phi):
         sim.advance(int(round(t / 2.5e-4)) - sim.step_count, loads=False)
         u = vw - sim.state()["v"][0, 0]
         assert u == pytest.approx(vw / (1 + k * vw * sim.time), rel=0.02, abs=2e-4)
+
+
+def test_a_lone_floe_under_a_strong_drag_is_stable_with_the_implicit_share():
+    # One floe alone in its 1.95 m^2 section, Cd = 1, V_w = 1 m/s, dt = 1 ms:
+    # dt rho_w Cd w dx |V_w - u| / m = 9.6 at the start, so the explicit share,
+    # which lags a step, throws the floe back and forth until the speed guard
+    # stops the run; the implicit share follows u(t) = u0 / (1 + k u0 t), late
+    # by about a dozen steps (its slope is taken at the floe's velocity of the
+    # last step, far from the new one while the speed falls tenfold a step).
+    cd, vw, dt = 1.0, 1.0, 1e-3
+    k = 1.95 * cd * 1000.0 / (2 * M)
+    assert dt * 2 * k * vw > 9
+    explicit = water_builder(cd=cd, vw=vw, dt=dt, x_range=(-5, 5))
+    explicit.add_floes([[0.0, 0.5, ZC]], R1, R2)
+    sim = explicit.build()
+    with pytest.raises(tb.InstabilityError):
+        sim.advance(200, loads=False)
+    implicit = water_builder(cd=cd, vw=vw, dt=dt, x_range=(-5, 5), drag_scheme="implicit")
+    implicit.add_floes([[0.0, 0.5, ZC]], R1, R2)
+    sim = implicit.build()
+    for t in (0.4, 0.8, 1.6):
+        sim.advance(int(round(t / dt)) - sim.step_count, loads=False)
+        u = vw - sim.state()["v"][0, 0]
+        assert u == pytest.approx(vw / (1 + k * vw * sim.time), rel=0.035)
+        assert (1 / u - 1 / vw) / k == pytest.approx(sim.time, abs=15 * dt)
+
+
+def test_the_implicit_share_is_the_explicit_one_where_both_are_stable():
+    # A floe with its section to itself at the test above's Eq. 4 (Cd 0.05,
+    # V_w 0.15 m/s, dt 0.25 ms: 0.018 of the explicit bound): the two schemes
+    # differ by O(dt) in the approach to the water speed.
+    runs = []
+    for scheme in ("explicit", "implicit"):
+        sb = water_builder(cd=0.05, vw=0.15, dt=2.5e-4, x_range=(-5, 5), drag_scheme=scheme)
+        sb.add_floes([[0.0, 0.5, ZC]], R1, R2)
+        sim = sb.build()
+        sim.advance(4000, loads=False)
+        runs.append(sim.state()["v"][0, 0])
+    assert runs[1] == pytest.approx(runs[0], rel=1e-3)
+    with pytest.raises(tb.SceneError, match="water.drag_scheme"):
+        water_builder(drag_scheme="backward")
 
 
 def test_cross_stream_motion_decays_as_eq5():
@@ -195,11 +236,12 @@ def test_cd_and_vw_change_during_a_run():
         sim.set_water(cd=-1)
 
 
-def drifting_jam(n=40, seed=2, dt=1e-3, drag_point="centre"):
+def drifting_jam(n=40, seed=2, dt=1e-3, drag_point="centre", drag_scheme="explicit"):
     """n floes on a 0.15 m/s current in a 0.8 m wide walled channel, piling up against
     a barrier plane at x = 2 m."""
     rng = np.random.default_rng(seed)
-    sb = water_builder(cd=0.05, vw=0.15, x_range=(-0.5, 2.5), width=0.8, dt=dt, drag_point=drag_point)
+    sb = water_builder(cd=0.05, vw=0.15, x_range=(-0.5, 2.5), width=0.8, dt=dt, drag_point=drag_point,
+                       drag_scheme=drag_scheme)
     sb.add_plane((0, 0, 0), (0, 1, 0), "wall", name="wall_left")
     sb.add_plane((0, 0.8, 0), (0, -1, 0), "wall", name="wall_right")
     sb.add_plane((2.0, 0, 0), (-1, 0, 0), "barrier", name="barrier")
@@ -212,12 +254,14 @@ def drifting_jam(n=40, seed=2, dt=1e-3, drag_point="centre"):
     return sb.build()
 
 
-@pytest.mark.parametrize("drag_point", ["centre", "underside"])
-def test_floating_drifting_colliding_group_closes_the_energy_balance(drag_point):
+@pytest.mark.parametrize("drag_point, scheme", [("centre", "explicit"), ("underside", "explicit"),
+                                               ("underside", "implicit")])
+def test_floating_drifting_colliding_group_closes_the_energy_balance(drag_point, scheme):
     # Drag drives the floes into the barrier; the balance includes the buoyancy potential
-    # and the signed drag work (force and, at the underside, moment): error under 0.5 %
-    # at the paper's dt = 1 ms.
-    sim = drifting_jam(drag_point=drag_point)
+    # and the signed drag work (force and, at the underside, moment; with the implicit
+    # share its part solved with the velocity update): error under 0.5 % at the paper's
+    # dt = 1 ms.
+    sim = drifting_jam(drag_point=drag_point, drag_scheme=scheme)
     loads = sim.advance(12000)
     e = sim.energy()
     st = sim.state()

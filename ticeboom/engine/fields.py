@@ -248,6 +248,10 @@ class Fields:
         self.body_sec = ti.field(i32, shape=n)
         self.body_vis = ti.field(i32, shape=n)
         self.body_sec_vx = ti.field(f64, shape=n)   # x-velocity at the force time, for the section sums
+        # water.drag_scheme = "implicit": d(share)/d(vx) [kg/s] and the x-velocity the share was taken
+        # at [m/s], from stage 1 to stage 2 of one step (water.drag_and_buoyancy, motion.move_body)
+        self.body_drag_c = ti.field(f64, shape=n)
+        self.body_drag_vref = ti.field(f64, shape=n)
         self.body_shape = ti.field(i32, shape=n)
         self.body_volume = ti.field(f64, shape=n)
         self.body_e_buoy = ti.field(f64, shape=n)
@@ -344,7 +348,7 @@ class Fields:
     # resumes on another thread count); and the rebuild's copies of the
     # last step's records, written and read within a rebuild
     _SCRATCH_FIELDS = ("fused_out", "team_bar", "team_zero", "team_split", "team_status", "team_rebuilds", "team_raw",
-                      "team_wait", "pair_arm_b", "pair_lever", "body_lo",
+                      "team_wait", "pair_arm_b", "pair_lever", "body_lo", "body_drag_c", "body_drag_vref",
                       "old_force", "old_delta", "old_arm", "old_sforce", "old_scp", "old_sdelta")
 
     def _reset_reuse(self):

@@ -151,6 +151,32 @@ def rim_chord(s: ti.template(), i, q0):
 
 
 @ti.func
+def implicit_drag(s: ti.template(), i, f, v, a, dt, kick):
+    """Eq. 4's share with drag_scheme "implicit" (docs/physics.md, "Water"):
+    stage 1 took the share D at the section's mean x-velocity of the last
+    step, to which this floe gave u0 (body_drag_vref), and its slope
+    c = dD/du <= 0 (body_drag_c); the force here is D + c (u - u0) with u
+    the new x-velocity, solved with the kick:
+        u = (v_x + kick dt (F_x - c u0) / m) / (1 - kick dt c / m).
+    Returns the new velocity and acceleration; the added force's work is
+    booked as drag work at the force-time velocity, as stage 1 books D's."""
+    c = s.body_drag_c[i]
+    if c != 0.0:
+        m = s.body_mass[i]
+        u0 = s.body_drag_vref[i]
+        u = (s.body_v[i][0] + kick * dt * (f[0] - c * u0) / m) / (1.0 - kick * dt * c / m)
+        fe = c * (u - u0)
+        v[0] = u
+        a[0] = (f[0] + fe) / m
+        s.body_f_drag[i] = s.body_f_drag[i] + ti.math.vec3(fe, 0.0, 0.0)
+        if ti.static(s.energy_bookkeeping):
+            pw = fe * s.body_vp[i][0] * dt
+            s.body_e_drag[i] = s.body_e_drag[i] + pw
+            s.body_e_drag_abs[i] = s.body_e_drag_abs[i] + ti.abs(pw)
+    return v, a
+
+
+@ti.func
 def move_body(s: ti.template(), i, scatter: ti.template()):
     """Stage 2: integrate body i; flag a list rebuild or an instability."""
     dt = s.dt[None]
@@ -158,6 +184,8 @@ def move_body(s: ti.template(), i, scatter: ti.template()):
     f, t = gather_forces(s, i, scatter)
     a = f / s.body_mass[i]
     v = s.body_v[i] + kick * dt * a
+    if ti.static(s.has_water and s.drag_implicit):
+        v, a = implicit_drag(s, i, f, v, a, dt, kick)
     s.body_a[i] = a
     s.body_v[i] = v
     s.body_x[i] = s.body_x[i] + dt * v        # not +=: that is an atomic in a parallel loop

@@ -94,7 +94,12 @@ class WaterParams:
     buoyancy: apply buoyancy from look-up tables; drag_point: where a
     floe's share of Eq. 4 acts: "centre" (no moment) or "underside" (the
     under-ice shear acts on the floe's lower face, R2 below the centre
-    along the normal, and carries the moment r x F); length_scale: the
+    along the normal, and carries the moment r x F); drag_scheme: how a
+    floe's Eq. 4 share follows the section's mean velocity, which it takes
+    from the previous step: "explicit" (as taken) or "implicit" (linearised
+    in the floe's own x-velocity and solved with its velocity update, so that
+    a floe alone in its section is stable at any dt; docs/physics.md,
+    "Water"); length_scale: the
     scene's Froude length ratio (ticeboom.flume.scaling): the section sums'
     fixed point (water.FIX per m/s and per m^2 at 1) is divided by
     length_scale^(1/2) and length_scale^2, so that a Froude-scaled scene
@@ -111,6 +116,7 @@ class WaterParams:
     buoyancy: bool = True
     drag_point: str = "centre"
     length_scale: float = 1.0
+    drag_scheme: str = "explicit"
 
 
 @dataclass

@@ -133,6 +133,7 @@ class Simulation(Fields, Stepping, TeamStep, ListRebuild, Feed, Restart, ReadBac
         self.has_buoyancy = bool(w is not None and w.buoyancy)
         self.covered_area = bool(w is not None and w.area == "covered")
         self.drag_underside = bool(w is not None and w.drag_point == "underside")
+        self.drag_implicit = bool(w is not None and w.drag_scheme == "implicit")
         # every floe of one planar size: Eq. 4's share by area is exactly 1 / (visible floes)
         disks = np.asarray(scene.kind) == BodyKind.DISK
         radii = (np.asarray(scene.R1) + np.asarray(scene.R2))[disks]

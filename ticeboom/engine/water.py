@@ -159,6 +159,7 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
     # Eq. 4: this floe's share of its section's drag from last step's sums
     prev = 1 - parity
     k_old = s.body_sec[i]
+    c_imp = 0.0                                   # d(share)/d(vx) [kg/s] (drag_scheme "implicit")
     if k_old >= 0 and s.body_vis[i] == 1:
         nv = s.sec_vis[prev, k_old]
         cnt = s.sec_cnt[prev, k_old]
@@ -176,6 +177,16 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
                 a_i = ti.cast(ti.cast(math.pi * R * R * s.sec_fix_a[None], ti.i64), ti.f64)
                 share = dx * a_i / ti.cast(s.sec_area[prev, k_old], ti.f64)
             f[0] += share
+            if ti.static(s.drag_implicit):
+                # the share's slope in the section's mean x-velocity, its part
+                # for this floe (1 / nv, or its area's part), taken as the
+                # slope in the floe's own velocity: exact for a floe alone in
+                # its section, the case the one-step lag makes unstable
+                part = 1.0 / nv
+                if ti.static(not s.equal_floes):
+                    part = ti.cast(ti.cast(math.pi * R * R * s.sec_fix_a[None], ti.i64), ti.f64) / \
+                        ti.cast(s.sec_area[prev, k_old], ti.f64)
+                c_imp = -area * cd * rho_w * ti.abs(rel) * part
             if ti.static(s.drag_underside):
                 # the shear acts on the lower face: R2 below the centre along
                 # the upward normal, so it carries the moment r x F
@@ -208,6 +219,9 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
     vis = 0
     if k >= 0:
         vis = visible_from_bed(s, i, x)
+    if ti.static(s.drag_implicit):
+        s.body_drag_c[i] = c_imp
+        s.body_drag_vref[i] = s.body_sec_vx[i]    # the x-velocity this floe gave last step's sums
     s.body_sec[i] = k
     s.body_vis[i] = vis
     s.body_sec_vx[i] = v[0]                       # summed by section_sums at the end of the step

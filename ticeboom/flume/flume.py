@@ -168,7 +168,8 @@ def build_flume(case: Case) -> tuple[SceneBuilder, FlumeLayout]:
     active = np.arange(n_pool) < len(pre)
     floes = sb.add_floes(x, R1, R2, "ice", active=active)
     sb.set_water(cd=wat.cd1, vw=0.0, width=w, x_range=(section_start(wat), L), dx=wat.section_length, area=wat.area,
-                 cover_fraction=wat.cover_fraction, drag_point=wat.drag_point, length_scale=case.length_scale)
+                 cover_fraction=wat.cover_fraction, drag_point=wat.drag_point, length_scale=case.length_scale,
+                 drag_scheme=wat.drag_scheme)
     sb.set_domain((-0.3 * ls, -0.1 * ls, -depth - 0.02 * ls), (L + 0.5 * ls, w + 0.1 * ls, 0.2 * ls))
     layout = FlumeLayout(floes=floes, boom=np.array(boom), prefilled=len(pre), wall_names=walls,
                          anchor_names=["anchor_left", "anchor_right"], R1=R1, R2=R2, zc_floe=zc,

@@ -43,7 +43,7 @@ KEYS = {
     "channel.barrier_upstream": "length", "channel.cover_upstream": "length", "channel.walls": "choice",
     "channel.cylinder_spacing": "length", "channel.cylinder_diameter": "length", "channel.cylinder_top": "length",
     "water.cd1": "ratio", "water.vw1": "speed", "water.cd2": "ratio", "water.vw2": "speed", "water.area": "choice",
-    "water.section_length": "length", "water.section_origin": "length", "water.cover_fraction": "ratio", "water.drag_point": "choice",
+    "water.section_length": "length", "water.section_origin": "length", "water.cover_fraction": "ratio", "water.drag_point": "choice", "water.drag_scheme": "choice",
     "ice.diameter": "length", "ice.thickness": "length", "ice.max_floes": "count", "ice.distribution": "choice",
     "ice.d15": "length", "ice.d50": "length", "ice.d85": "length", "ice.thickness_cv": "ratio",
     "ice.classes": "count", "ice.thickness_classes": "count", "ice.sizes": "length", "ice.weights": "ratio",

@@ -14,7 +14,7 @@ naming the file, the key, the value and what is allowed. SI units.
     [channel]   length, width, depth, boom_x, barrier_upstream, cover_upstream,
                 walls ("rough" | "smooth"), cylinder_spacing, cylinder_diameter, cylinder_top
     [water]     cd1, vw1, cd2, vw2, area ("section" | "covered"), cover_fraction, section_length, section_origin,
-                drag_point ("centre" | "underside")
+                drag_point ("centre" | "underside"), drag_scheme ("explicit" | "implicit")
     [ice]       diameter, thickness, max_floes, distribution ("uniform" | "quantiles" | "sizes" |
                 "crrel_model_ice" | "missouri_river"), d15, d50, d85, thickness_cv, classes,
                 thickness_classes, sizes, weights (ticeboom.model.floesizes)
@@ -73,6 +73,7 @@ class Water:
     section_origin: float = 0.0           # m, x of one section boundary (0: sections from the inlet;
                                           # a scene file's "apex": channel.boom_x + boom.sag, APEX)
     drag_point: str = "underside"         # where a floe's Eq. 4 share acts (docs/physics.md, "Water")
+    drag_scheme: str = "explicit"         # how the share follows the section's velocity (docs/physics.md, "Water")
 
 
 @dataclass(frozen=True)
@@ -217,7 +218,7 @@ TABLES = {"channel": Channel, "water": Water, "ice": Ice, "friction": FrictionTa
 
 # (test, what is allowed); keys not listed must be > 0
 CHOICES = {"channel.walls": ("rough", "smooth"), "water.area": ("section", "covered"),
-           "water.drag_point": ("centre", "underside"),
+           "water.drag_point": ("centre", "underside"), "water.drag_scheme": ("explicit", "implicit"),
            "feed.start": ("feed", "prefill"), "feed.lateral": ("random", "lanes"), "numerics.rotation": ("walton_braun", "exponential"),
            "friction.edge_rule": ("both", "either"), "ice.distribution": DISTRIBUTIONS}
 RULES = {

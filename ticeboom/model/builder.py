@@ -247,7 +247,8 @@ class SceneBuilder:
 
     def set_water(self, cd: float, vw: float, width: float, x_range, dx: float = 1.0, rho: float = 1000.0,
                   area: str = "section", buoyancy: bool = True, drag_point: str = "centre",
-                  length_scale: float = 1.0, cover_fraction: float = 1.0) -> WaterParams:
+                  length_scale: float = 1.0, cover_fraction: float = 1.0,
+                  drag_scheme: str = "explicit") -> WaterParams:
         """Add water: buoyancy, the streamwise drag of Eq. 4 over sections of
         length dx in x_range, and the drags of Eq. 5 (see WaterParams)."""
         for nm, val, ok, allowed in (
@@ -265,8 +266,11 @@ class SceneBuilder:
             raise SceneError("water.area", area, "'section' or 'covered'")
         if drag_point not in ("centre", "underside"):
             raise SceneError("water.drag_point", drag_point, "'centre' or 'underside'")
+        if drag_scheme not in ("explicit", "implicit"):
+            raise SceneError("water.drag_scheme", drag_scheme, "'explicit' or 'implicit'")
         self._water = WaterParams(float(cd), float(vw), float(width), (x0, x1), float(dx), float(rho), area,
-                                  float(cover_fraction), bool(buoyancy), drag_point, float(length_scale))
+                                  float(cover_fraction), bool(buoyancy), drag_point, float(length_scale),
+                                  drag_scheme)
         return self._water
 
     def set_domain(self, lo, hi):
