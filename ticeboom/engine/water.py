@@ -173,19 +173,17 @@ def drag_and_buoyancy(s: ti.template(), i, x, n, v, w_world, parity):
             # the share: the shear acts per unit area, so each visible floe takes
             # its planar area's part (exactly 1 / nv for equal floes, the paper's)
             share = dx / nv
+            part = 1.0 / nv                                                  # this floe's part of D
             if ti.static(not s.equal_floes):
                 a_i = ti.cast(ti.cast(math.pi * R * R * s.sec_fix_a[None], ti.i64), ti.f64)
-                share = dx * a_i / ti.cast(s.sec_area[prev, k_old], ti.f64)
+                sec_a = ti.cast(s.sec_area[prev, k_old], ti.f64)
+                share = dx * a_i / sec_a
+                part = a_i / sec_a
             f[0] += share
             if ti.static(s.drag_implicit):
-                # the share's slope in the section's mean x-velocity, its part
-                # for this floe (1 / nv, or its area's part), taken as the
-                # slope in the floe's own velocity: exact for a floe alone in
-                # its section, the case the one-step lag makes unstable
-                part = 1.0 / nv
-                if ti.static(not s.equal_floes):
-                    part = ti.cast(ti.cast(math.pi * R * R * s.sec_fix_a[None], ti.i64), ti.f64) / \
-                        ti.cast(s.sec_area[prev, k_old], ti.f64)
+                # its part of D's slope in the section's mean x-velocity, taken
+                # as the slope in the floe's own velocity: exact for a floe
+                # alone in its section, the case the one-step lag makes unstable
                 c_imp = -area * cd * rho_w * ti.abs(rel) * part
             if ti.static(s.drag_underside):
                 # the shear acts on the lower face: R2 below the centre along
