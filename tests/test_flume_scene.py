@@ -131,12 +131,24 @@ def test_activated_and_removed_floes_keep_the_energy_balance_closed():
     sim.advance(200)
     with pytest.raises(SceneError, match="waiting"):
         sim.activate([0], [[0, 0.5, zc]])
+    with pytest.raises(SceneError, match="in the run"):
+        sim.deactivate(idx[[3]])
     sim.activate(idx[2:5], x[2:5] + [0.5, 0, 0], v=[[0.1, 0, 0]] * 3)
+    s = sim.state()
+    assert np.array_equal(s["x"][idx[2:5]], x[2:5] + [0.5, 0, 0]) and np.all(s["v"][idx[2:5], 0] == 0.1)
+    assert np.all(sim.body_a.to_numpy()[idx[2:5]] == 0.0)
     sim.advance(500)
     sim.deactivate(idx[[0]])
+    assert sim.body_sec.to_numpy()[idx[0]] == -1 and sim.body_e_buoy.to_numpy()[idx[0]] == 0.0
     sim.advance(300)
     assert sim.active().tolist() == [False, True, True, True, True, False]
     assert sim.energy().balance_error < 0.02
+    s = sim.state()                          # one block read: the fields' own arrays, bit for bit
+    for k, f in (("x", sim.body_x), ("v", sim.body_v), ("q", sim.body_q), ("w", sim.body_w),
+                 ("drag", sim.body_f_drag)):
+        assert np.array_equal(s[k], f.to_numpy()), k
+    assert s["active"].dtype == bool and s["active"].tolist() == sim.active().tolist()
+    assert np.any(s["drag"][:, 0] > 0)
 
 
 def test_build_flume_counts_walls_and_cylinders():

@@ -10,16 +10,22 @@ from .readback import rotate_z
 class Feed:
     """Host calls that change the scene during a run (a part of Simulation)."""
 
-    def _check_indices(self, idx, want_active: int):
+    # the fields a feed and a removal read and write, each as one block (FieldBlock)
+    _FEED = ("body_x", "body_v", "body_q", "body_w", "body_a", "body_alpha", "body_active")
+    _DROP = ("body_x", "body_v", "body_a", "body_w", "body_e_buoy", "plane_delta", "spair_delta",
+             "body_active", "body_sec")
+
+    def _check_indices(self, idx, want_active: int, act: np.ndarray) -> np.ndarray:
+        """idx as ints, after checking that each is a body whose body_active
+        (act, as read) is want_active."""
         idx = np.atleast_1d(np.asarray(idx))
         if idx.dtype.kind not in "iu" or np.any(idx < 0) or np.any(idx >= self.n):
             raise SceneError("bodies", idx.tolist()[:8], f"integer indices in [0, {self.n})")
-        act = self.body_active.to_numpy()
         bad = idx[act[idx] != want_active]
         if len(bad):
             raise SceneError("bodies", bad.tolist()[:8], "waiting (inactive) bodies" if want_active == 0
                              else "bodies in the run (active)")
-        return idx.astype(int), act
+        return idx.astype(int)
 
     def activate(self, idx, x, v=None, q=None, w=None):
         """Bring waiting bodies into the run (a feed): centres x (k, 3) [m],
@@ -27,7 +33,10 @@ class Feed:
         (default flat), body-frame angular velocities w (k, 3) [rad/s]. The
         caller places them clear of other bodies. Their stored energy is
         booked as brought in, so the energy balance stays closed."""
-        idx, act = self._check_indices(idx, 0)
+        names = self._FEED + (("body_epoch",) if self.contact_cache else ())
+        block = self._field_block(names)
+        f = block.to_numpy()                  # one copy kernel per element type each way, not one per field
+        idx = self._check_indices(idx, 0, f["body_active"])
         k = len(idx)
         x = np.asarray(x, float).reshape(k, 3)
         v = np.zeros((k, 3)) if v is None else np.asarray(v, float).reshape(k, 3)
@@ -36,51 +45,36 @@ class Feed:
         if not all(np.all(np.isfinite(a)) for a in (x, v, q, w)):
             raise SceneError("activate", "non-finite entries", "finite x, v, q, w")
         q = q / np.linalg.norm(q, axis=1)[:, None]
-        for f, val in ((self.body_x, x), (self.body_v, v), (self.body_q, q), (self.body_w, w),
-                       (self.body_a, np.zeros((k, 3))), (self.body_alpha, np.zeros((k, 3)))):
-            a = f.to_numpy()
-            a[idx] = val
-            f.from_numpy(a)
-        self._update_derived()
-        act[idx] = 1
-        self.body_active.from_numpy(act)
+        for name, val in (("body_x", x), ("body_v", v), ("body_q", q), ("body_w", w),
+                          ("body_a", 0.0), ("body_alpha", 0.0), ("body_active", 1)):
+            f[name][idx] = val
         if self.contact_cache:
-            self._new_epoch(idx)
+            f["body_epoch"][idx] += 1       # moved by the host: none of their pair geometry is reused
+        block.from_numpy(f)
+        self._update_derived()
         sc = self.scene
         e = (0.5 * sc.mass[idx] * np.sum(v * v, 1) + 0.5 * np.sum(sc.inertia[idx] * w * w, 1)
              - sc.mass[idx] * (x @ sc.gravity) + self._host_buoyancy_energy(idx, x, rotate_z(q)))
         self._exchanged += float(e.sum())
         self._rebuild()
 
-    def _new_epoch(self, idx):
-        """Bodies idx were moved by the host: none of their pair geometry is reused."""
-        e = self.body_epoch.to_numpy()
-        e[idx] += 1
-        self.body_epoch.from_numpy(e)
-
     def deactivate(self, idx):
         """Take bodies out of the run (e.g. ice that left the channel). Their
         stored energy is booked as taken out."""
-        idx, act = self._check_indices(idx, 1)
+        block = self._field_block(self._DROP)
+        f = block.to_numpy()
+        idx = self._check_indices(idx, 1, f["body_active"])
         sc, dt = self.scene, self.dt[None]
-        v = self.body_v.to_numpy()[idx] - 0.5 * dt * self.body_a.to_numpy()[idx]
-        x = self.body_x.to_numpy()[idx] - dt * self.body_v.to_numpy()[idx]
-        w = self.body_w.to_numpy()[idx]
-        eb = self.body_e_buoy.to_numpy()
+        v = f["body_v"][idx] - 0.5 * dt * f["body_a"][idx]
+        x = f["body_x"][idx] - dt * f["body_v"][idx]
+        w = f["body_w"][idx]
         e = (0.5 * sc.mass[idx] * np.sum(v * v, 1) + 0.5 * np.sum(sc.inertia[idx] * w * w, 1)
-             - sc.mass[idx] * (x @ sc.gravity) + eb[idx])
+             - sc.mass[idx] * (x @ sc.gravity) + f["body_e_buoy"][idx])
         self._exchanged -= float(e.sum())
-        eb[idx] = 0.0
-        self.body_e_buoy.from_numpy(eb)
-        for f in (self.plane_delta, self.spair_delta):
-            a = f.to_numpy()
-            a[idx] = 0.0
-            f.from_numpy(a)
-        act[idx] = 0
-        self.body_active.from_numpy(act)
-        sec = self.body_sec.to_numpy()
-        sec[idx] = -1
-        self.body_sec.from_numpy(sec)
+        for name, val in (("body_e_buoy", 0.0), ("plane_delta", 0.0), ("spair_delta", 0.0),
+                          ("body_active", 0), ("body_sec", -1)):
+            f[name][idx] = val
+        block.from_numpy(f)
         self._rebuild()
 
     def _host_buoyancy_energy(self, idx, x, normal):

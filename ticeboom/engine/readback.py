@@ -12,13 +12,19 @@ def rotate_z(q: np.ndarray) -> np.ndarray:
 class ReadBack:
     """What the host reads of a simulation (a part of Simulation)."""
 
+    _STATE = ("body_x", "body_v", "body_q", "body_w", "body_f_drag", "body_active")
+
     def state(self) -> dict[str, np.ndarray]:
         """Current state as numpy arrays: x (n,3) [m] at step n, v (n,3)
         [m/s] and w (n,3) body-frame [rad/s] at step n-1/2, q (n,4), normal
-        (n,3) world unit normal (disk axis)."""
-        q = self.body_q.to_numpy()
-        return dict(x=self.body_x.to_numpy(), v=self.body_v.to_numpy(), q=q,
-                    w=self.body_w.to_numpy(), normal=rotate_z(q), active=self.active())
+        (n,3) world unit normal (disk axis), active (n,) bool, drag (n,3)
+        the water drag force of the last force evaluation [N]. One copy
+        kernel per element type (a FieldBlock), not one launch per field:
+        a flume run reads it every output interval."""
+        a = self._field_block(self._STATE).to_numpy()
+        q = a["body_q"]
+        return dict(x=a["body_x"], v=a["body_v"], q=q, w=a["body_w"], normal=rotate_z(q),
+                    active=a["body_active"].astype(bool), drag=a["body_f_drag"])
 
     def contacts(self) -> dict[str, np.ndarray]:
         """Touching contacts of the last force evaluation.

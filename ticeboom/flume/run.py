@@ -419,7 +419,7 @@ class FlumeRun:
         F = self.forces(L)
         ext = cover_extent(x[act], self.rho[act], c.channel.width, bin_m=COVER_BIN * c.length_scale)
         speed = float(np.linalg.norm(s["v"][act], axis=1).mean()) if act.any() else 0.0
-        drag = float(sim.body_f_drag.to_numpy()[act, 0].sum())
+        drag = float(s["drag"][act, 0].sum())
         row = dict(time=t, phase=st.phase, drag_force=drag, floes_active=int(act.sum()),                # record
                    floes_passed=st.passed, mean_speed=speed, cover_edge=ext.edge_x,
                    cover_length=ext.length_m, energy_balance_error=e.balance_error,
