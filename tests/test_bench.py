@@ -206,7 +206,9 @@ def test_bench_flume_times_a_scene_cold_and_cached():
     assert cached["boom_force_N"] == cold["boom_force_N"]                  # the same run, bit for bit
     first = lambda run: run["wall_time_by_stage_s"]["first_interval"]["engine_s"]  # noqa: E731
     assert first(cached) < first(cold)                                     # the kernels came from the cache
-    assert r["compile_s"] == cold["wall_time_s"] - cached["wall_time_s"]
+    assert r["compile_s"] == first(cold) - first(cached) > 0
+    rest = lambda run: run["wall_time_s"] - first(run)  # noqa: E731
+    assert r["rest_cold_over_cached"] == rest(cold) / rest(cached)
 
 
 def test_bench_flume_reports_a_scene_that_fails_to_load():

@@ -6,7 +6,8 @@ cache: the first run compiles every kernel (cold, compile included), the
 second loads them (cached). Each run reports its wall time, the simulated
 time, their ratio (simulated seconds per wall second: above 1 is faster
 than real time), the floes fed, the outcome and summary.json's wall time
-by stage (`wall_time_by_stage_s`: where the time went). With `span` each
+by stage (`wall_time_by_stage_s`: where the time went), and the compile
+apart from the noise (compile_split). With `span` each
 phase is capped at that many simulated seconds (run.phase1_max,
 run.phase2_max), for a shorter measurement of the same scene.
 """
@@ -47,6 +48,19 @@ def run_once(scene: str, threads: int, cache: Path, out: Path, span: float | Non
     return row
 
 
+def compile_split(rows: dict) -> dict:
+    """What the cold run's compile cost, apart from the machine's noise. A
+    run's kernels compile at their first launch, in its first output
+    interval (the copy kernels of the first checkpoint and feed are a few
+    tenths of a second later), so compile_s is the first interval's engine
+    time cold minus cached [s]; rest_cold_over_cached is the rest of the
+    two runs' wall times in ratio, 1 but for the machine's noise."""
+    first = {k: r["wall_time_by_stage_s"]["first_interval"]["engine_s"] for k, r in rows.items()}
+    rest = {k: r["wall_time_s"] - first[k] for k, r in rows.items()}
+    return dict(compile_s=first["cold"] - first["cached"],
+                rest_cold_over_cached=rest["cold"] / rest["cached"])
+
+
 def bench_flume(scene: str, threads: int = 2, span: float | None = None, log=print) -> dict:
     """The scene run cold (empty kernel cache) and cached, one process each."""
     tmp = Path(tempfile.mkdtemp(prefix="ticeboom-bench-flume-"))
@@ -58,8 +72,7 @@ def bench_flume(scene: str, threads: int = 2, span: float | None = None, log=pri
             log(f"flume {Path(scene).stem} {label:6s} threads={threads}: {r['sim_time_s']:.1f} s simulated in "
                 f"{r['wall_time_s']:.1f} s ({r['sim_s_per_s']:.2f} sim-s/s), {r['floes_fed']} floes fed, "
                 f"{r['stop_reason']}")
-        return dict(scene=str(scene), threads=threads, span_s=span, runs=rows,
-                    compile_s=rows["cold"]["wall_time_s"] - rows["cached"]["wall_time_s"])
+        return dict(scene=str(scene), threads=threads, span_s=span, runs=rows, **compile_split(rows))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -77,5 +90,6 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(res, indent=1))
     else:
-        print(f"compile (cold - cached): {res['compile_s']:.1f} s")
+        print(f"compile (first interval, cold - cached): {res['compile_s']:.1f} s; "
+              f"the rest of the run cold / cached: {res['rest_cold_over_cached']:.2f}")
     return 0
