@@ -133,10 +133,17 @@ def test_table4_error_line_compares_held_cases_with_the_experiments_beside_the_p
     ours = dict(source="ticeboom", discharge=0.043, walls="rough", dt=1e-3, boom_held="2/3", changed="",
                 F_boom=2.6 * 1.1, F_wall=9.2 * 0.8, runs=[run])
     lines = error_lines([ours,
-                         dict(ours, F_boom=100.0, changed="water.drag_point=centre"),   # other physics: left out
+                         dict(ours, F_boom=2.6 * 1.5, changed="water.drag_point=centre"),  # other physics: apart
                          dict(ours, discharge=0.053, F_boom=100.0, boom_held="1/3")])   # held in a minority
+    lines = [x for x in lines if x]
     # ticeboom: (10 % + 20 %) / 2; the paper's rough 0.043 row (3.8, 10.8 N against 2.6, 9.2 N): 32 %
-    assert lines[-1].endswith("(rough 0.043): ticeboom 15 %, the paper's simulations 32 % on the same cells.")
+    assert lines[0] == ("Mean |error| of F_boom and F_wall against the experiments, dt = 0.001 s, over the cases "
+                        "held in a majority of runs (rough 0.043): ticeboom 15 %, the paper's simulations 32 % "
+                        "on the same cells.")
+    # the changed physics on a line of its own: (50 % + 20 %) / 2
+    assert lines[1].startswith("Mean |error| of F_boom and F_wall against the experiments, dt = 0.001 s, with "
+                               "water.drag_point=centre, over the cases held in a majority of runs (rough 0.043): "
+                               "ticeboom 35 %,") and len(lines) == 2
     table = run_lines([ours])
     assert table[-1].startswith("| 0.043 | rough | 0.001 | 1 | failed (boom failed) | 170 (170, 0) | 1600 | 17.20 |")
 

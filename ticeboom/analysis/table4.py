@@ -214,15 +214,20 @@ def _held_majority(r: dict) -> bool:
 
 def error_lines(rows: list[dict]) -> list[str]:
     """Mean |relative error| of F_boom and F_wall against the experiments over
-    the cases whose boom held in a majority of runs, for ticeboom (the runs
-    with the scene files' physics, per time step) and for the paper's
-    simulations on the same cells."""
+    the cases whose boom held in a majority of runs, for ticeboom and for the
+    paper's simulations on the same cells: one line per time step for the
+    runs with the scene files' physics, and one per time step and change
+    for runs that changed it (`changed`, e.g. another floe-size
+    distribution), never pooled with them."""
     out = []
-    for dt in sorted({r["dt"] for r in rows if r["source"] == "ticeboom" and "dt" in r}):
+    groups = sorted({(r["dt"], r.get("changed") or "") for r in rows if r["source"] == "ticeboom" and "dt" in r},
+                    key=lambda g: (g[1] != "", g[1], g[0]))
+    for dt, changed in groups:
         ours, paper, cases = [], [], []
         for r in rows:
-            if r["source"] != "ticeboom" or r.get("dt") != dt or r.get("changed") or not _held_majority(r):
-                continue                          # runs that changed the physics are not the model's row
+            if (r["source"] != "ticeboom" or r.get("dt") != dt or (r.get("changed") or "") != changed
+                    or not _held_majority(r)):
+                continue
             exp = table4_row(r["discharge"], r["walls"], "experiment")
             sim = table4_row(r["discharge"], r["walls"], "paper_simulation")
             if exp is None or sim is None:
@@ -231,12 +236,13 @@ def error_lines(rows: list[dict]) -> list[str]:
             for k in ("F_boom", "F_wall"):
                 ours.append(abs(r[k] - exp[k]) / exp[k])
                 paper.append(abs(sim[k] - exp[k]) / exp[k])
+        what = f"dt = {dt:g} s" + (f", with {changed}" if changed else "")
         if cases:
-            out += ["", f"Mean |error| of F_boom and F_wall against the experiments, dt = {dt:g} s, over the "
+            out += ["", f"Mean |error| of F_boom and F_wall against the experiments, {what}, over the "
                     f"cases held in a majority of runs ({', '.join(cases)}): ticeboom {100 * np.mean(ours):.0f} %, "
                     f"the paper's simulations {100 * np.mean(paper):.0f} % on the same cells."]
         else:
-            out += ["", f"dt = {dt:g} s: no case with an experiment row held in a majority of runs."]
+            out += ["", f"{what}: no case with an experiment row held in a majority of runs."]
     return out
 
 
