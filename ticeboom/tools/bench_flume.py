@@ -50,11 +50,13 @@ def run_once(scene: str, threads: int, cache: Path, out: Path, span: float | Non
 
 def compile_split(rows: dict) -> dict:
     """What the cold run's compile cost, apart from the machine's noise. A
-    run's kernels compile at their first launch, in its first output
-    interval (the copy kernels of the first checkpoint and feed are a few
-    tenths of a second later), so compile_s is the first interval's engine
-    time cold minus cached [s]; rest_cold_over_cached is the rest of the
-    two runs' wall times in ratio, 1 but for the machine's noise."""
+    run's kernels compile at their first launch, nearly all in its first
+    output interval (the copy kernels of the first feed and checkpoint
+    later: about 2 s in the fed smooth 0.053 case, docs/performance.md), so
+    compile_s is the first interval's engine time cold minus cached [s], a
+    little under the whole compile; rest_cold_over_cached is the rest of
+    the two runs' wall times in ratio, 1 but for the machine's noise and
+    those later compiles."""
     first = {k: r["wall_time_by_stage_s"]["first_interval"]["engine_s"] for k, r in rows.items()}
     rest = {k: r["wall_time_s"] - first[k] for k, r in rows.items()}
     return dict(compile_s=first["cold"] - first["cached"],
